@@ -1,0 +1,51 @@
+# memslam: two commands do all the set-up on a fresh Debian machine (as root).
+#   make demo   system packages, virtual environment, install, the main job
+#   make test   the same set-up, then the whole test suite
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.memslam-installed
+# Debian packages the project needs, and a file each one installs.
+APT_PKGS := ngspice libngspice0
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+
+.PHONY: demo test test-quick system venv figures report bench clean
+
+system:
+	@missing=""; \
+	command -v ngspice >/dev/null 2>&1 || missing="$$missing ngspice"; \
+	{ ldconfig -p 2>/dev/null | grep -q 'libngspice\.so\.0' || ls /usr/lib/*/libngspice.so.0 >/dev/null 2>&1; } || missing="$$missing libngspice0"; \
+	$(PYTHON) -c 'import venv, ensurepip' >/dev/null 2>&1 || missing="$$missing python3-venv"; \
+	if [ -n "$$missing" ]; then \
+	  echo "installing system packages:$$missing"; \
+	  $(SUDO) apt-get update && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y --no-install-recommends $$missing; \
+	fi
+
+$(STAMP): pyproject.toml | system
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+venv: system $(STAMP)
+
+demo: venv
+	$(VENV)/bin/hwsim validate --quick
+	$(VENV)/bin/hwsim figures --out reports/figures
+
+test: venv
+	$(PY) -m pytest -q
+
+test-quick: venv
+	$(PY) -m pytest -q -m 'not slow'
+
+figures report: venv
+	$(VENV)/bin/hwsim figures --out reports/figures
+
+bench: venv
+	$(PY) benchmarks/bench_neuron.py
+	$(PY) benchmarks/bench_spice.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache

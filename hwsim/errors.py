@@ -1,0 +1,24 @@
+"""Exceptions of memslam.
+
+Every error that a user can cause (bad parameters, bad input files, a missing or
+failing simulator) is a :class:`MemslamError`. The command-line adapters catch it and
+print its message as one line; library users can catch it the same way.
+"""
+
+from __future__ import annotations
+
+
+class MemslamError(Exception):
+    """Base class: a problem the user can fix, described in one line."""
+
+
+class ParameterError(MemslamError, ValueError):
+    """A parameter value or a configuration key is invalid."""
+
+
+class StimulusError(MemslamError, ValueError):
+    """A stimulus (current waveform, spike train) is empty, non-finite or malformed."""
+
+
+class SpiceError(MemslamError, RuntimeError):
+    """ngspice is missing, refused a deck, or did not converge."""

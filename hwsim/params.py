@@ -1,0 +1,193 @@
+"""Device and neuron parameters: frozen dataclasses with the paper's defaults.
+
+Units are SI and are part of every field name. Parameters load from and save to TOML;
+unknown keys and out-of-range values are errors that name the key.
+
+References
+----------
+Pirozzo et al. 2025, Sections 3.2 (MLIF neuron) and 3.3 (HP memristor, eqs. 3-12);
+the corrected constants c5 and c6 follow ``ERRATA.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import tomllib
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any, Mapping, TypeVar
+
+import tomli_w
+
+from .errors import ParameterError
+from .io import atomic_write_text
+
+__all__ = [
+    "MemristorParams",
+    "NeuronParams",
+    "params_from_mapping",
+    "load_toml_table",
+    "load_params",
+    "save_params",
+]
+
+P = TypeVar("P")
+
+
+def _require_finite(obj: Any) -> None:
+    for f in fields(obj):
+        value = getattr(obj, f.name)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParameterError(f"{type(obj).__name__}.{f.name}: expected a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ParameterError(f"{type(obj).__name__}.{f.name}: must be finite, got {value!r}")
+        # store floats, so that equality and TOML round trips do not depend on int/float
+        object.__setattr__(obj, f.name, float(value))
+
+
+def _require_positive(obj: Any, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if not value > 0:
+            raise ParameterError(f"{type(obj).__name__}.{name}: must be > 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class MemristorParams:
+    """HP linear-drift memristor (Strukov et al. 2008; paper Section 3.3).
+
+    Attributes
+    ----------
+    r_on_ohm : resistance when fully doped, w = D (ohm).
+    r_off_ohm : resistance when undoped, w = 0 (ohm).
+    m0_ohm : initial memristance M(0) (ohm), strictly between R_ON and R_OFF.
+    mu_v_m2_per_v_s : average dopant mobility mu_v (m^2 V^-1 s^-1).
+    d_m : thickness D of the TiO2 film (m).
+    """
+
+    r_on_ohm: float = 100.0
+    r_off_ohm: float = 20e3
+    m0_ohm: float = 16e3
+    mu_v_m2_per_v_s: float = 1e-14
+    d_m: float = 10e-9
+
+    def __post_init__(self) -> None:
+        _require_finite(self)
+        _require_positive(self, "r_on_ohm", "r_off_ohm", "m0_ohm", "mu_v_m2_per_v_s", "d_m")
+        if not self.r_on_ohm < self.m0_ohm < self.r_off_ohm:
+            raise ParameterError(
+                "MemristorParams: need r_on_ohm < m0_ohm < r_off_ohm, got "
+                f"r_on_ohm={self.r_on_ohm:g}, m0_ohm={self.m0_ohm:g}, r_off_ohm={self.r_off_ohm:g}")
+
+    # --- derived constants (all in SI) -------------------------------------------------
+    @property
+    def k_ohm_per_c(self) -> float:
+        """k = (R_ON - R_OFF) mu_v R_ON / D^2 (eq. 6); negative (ERRATA.md)."""
+        return (self.r_on_ohm - self.r_off_ohm) * self.mu_v_m2_per_v_s * self.r_on_ohm / self.d_m**2
+
+    @property
+    def c1_c(self) -> float:
+        """Charge at which M reaches R_OFF: c1 = (R_OFF - M0)/k (eq. 7)."""
+        return (self.r_off_ohm - self.m0_ohm) / self.k_ohm_per_c
+
+    @property
+    def c2_c(self) -> float:
+        """Charge at which M reaches R_ON: c2 = (R_ON - M0)/k (eq. 7)."""
+        return (self.r_on_ohm - self.m0_ohm) / self.k_ohm_per_c
+
+    @property
+    def c3_v_s(self) -> float:
+        """c3 = -(R_OFF - M0)^2 / (2k) (eq. 12, as printed)."""
+        return -((self.r_off_ohm - self.m0_ohm) ** 2) / (2.0 * self.k_ohm_per_c)
+
+    @property
+    def c4_v_s(self) -> float:
+        """c4 = -(R_ON - M0)^2 / (2k) (eq. 12, as printed)."""
+        return -((self.r_on_ohm - self.m0_ohm) ** 2) / (2.0 * self.k_ohm_per_c)
+
+    @property
+    def c5_v_s(self) -> float:
+        """Flux where M = R_OFF: c5 = (R_OFF^2 - M0^2)/(2k) (eq. 12 corrected, ERRATA.md)."""
+        return (self.r_off_ohm**2 - self.m0_ohm**2) / (2.0 * self.k_ohm_per_c)
+
+    @property
+    def c6_v_s(self) -> float:
+        """Flux where M = R_ON: c6 = (R_ON^2 - M0^2)/(2k) (eq. 12 corrected, ERRATA.md)."""
+        return (self.r_on_ohm**2 - self.m0_ohm**2) / (2.0 * self.k_ohm_per_c)
+
+
+@dataclass(frozen=True)
+class NeuronParams:
+    """MLIF neuron: membrane capacitor, threshold and reset (paper Section 3.2, Fig. 1).
+
+    Attributes
+    ----------
+    c_f : membrane capacitance C (F); the paper uses 0.9 uF.
+    v_th_v : threshold voltage V_th (V) at which the reset switch closes.
+    v_reset_v : voltage the membrane is reset to (V).
+    dt_s : sampling period of eq. (2) and of the network update (s).
+    """
+
+    c_f: float = 9e-7
+    v_th_v: float = 0.02
+    v_reset_v: float = 0.0
+    dt_s: float = 1e-3
+
+    def __post_init__(self) -> None:
+        _require_finite(self)
+        _require_positive(self, "c_f", "dt_s", "v_th_v")
+        if not self.v_reset_v < self.v_th_v:
+            raise ParameterError(
+                f"NeuronParams: need v_reset_v < v_th_v, got v_reset_v={self.v_reset_v:g}, "
+                f"v_th_v={self.v_th_v:g}")
+
+
+def params_from_mapping(cls: type[P], data: Mapping[str, Any], source: str = "") -> P:
+    """Build a parameter dataclass from a mapping; unknown keys are errors naming the key."""
+    where = f"{source}: " if source else ""
+    if not isinstance(data, Mapping):
+        raise ParameterError(f"{where}expected a table of {cls.__name__} keys, got {data!r}")
+    known = {f.name for f in fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ParameterError(
+            f"{where}unknown key {unknown[0]!r} for {cls.__name__} (known: {', '.join(sorted(known))})")
+    try:
+        return cls(**dict(data))
+    except ParameterError as exc:
+        raise ParameterError(f"{where}{exc}") from None
+
+
+def load_toml_table(path: str | os.PathLike) -> dict[str, Any]:
+    """Read a TOML file; a missing or malformed file is a one-line ParameterError."""
+    p = Path(path)
+    try:
+        with p.open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ParameterError(f"{p}: file not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"{p}: invalid TOML: {exc}") from None
+    except OSError as exc:
+        raise ParameterError(f"{p}: cannot read: {exc.strerror}") from None
+
+
+def load_params(cls: type[P], path: str | os.PathLike, table: str | None = None) -> P:
+    """Load ``cls`` from a TOML file, from its top level or from ``[table]``."""
+    data: Any = load_toml_table(path)
+    source = str(path)
+    if table is not None:
+        if table not in data:
+            raise ParameterError(f"{path}: no [{table}] table")
+        data = data[table]
+        source = f"{path} [{table}]"
+    return params_from_mapping(cls, data, source)
+
+
+def save_params(params: Any, path: str | os.PathLike, table: str | None = None) -> Path:
+    """Write a parameter dataclass to TOML atomically (round-trips with :func:`load_params`)."""
+    data = dataclasses.asdict(params)
+    doc = {table: data} if table else data
+    return atomic_write_text(path, tomli_w.dumps(doc))
