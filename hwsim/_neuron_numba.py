@@ -1,0 +1,132 @@
+"""Compiled MLIF kernels (numba): the same mathematics as the numpy reference in
+:mod:`hwsim.neuron`, one cell per loop iteration, parallel over cells.
+
+``tests/test_neuron.py`` runs both backends on the same random inputs and requires
+agreement to rounding; change one, change the other.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+_OPTS = dict(nogil=True, cache=True, fastmath=False)
+
+
+@nb.njit(inline="always", **_OPTS)
+def _m_from_flux(phi, m0, k, r_on, r_off):
+    arg = 2.0 * k * phi + m0 * m0  # eq. (11)
+    if arg < r_on * r_on:
+        return r_on
+    m = math.sqrt(arg)
+    return r_off if m > r_off else m
+
+
+@nb.njit(inline="always", **_OPTS)
+def _hit_time(v, vinf, tau, v_th, h):
+    if v >= v_th:
+        return 0.0
+    if vinf <= v_th:
+        return math.inf
+    t = tau * math.log((vinf - v) / (vinf - v_th))
+    return t if t <= h else math.inf
+
+
+@nb.njit(parallel=True, **_OPTS)
+def exact_step(v, phi, i_a, dt_s, c_f, v_th, v_reset, m0, k, r_on, r_off, count, first):
+    """Exact step of every cell in place; returns (source_j, memristor_j, reset_j)."""
+    n = v.size
+    e_src = 0.0
+    e_mem = 0.0
+    e_rst = 0.0
+    for j in nb.prange(n):
+        vv = v[j]
+        pp = phi[j]
+        ii = i_a[j]
+        h_left = dt_s
+        t_in = 0.0
+        cnt = 0
+        fst = math.nan
+        src = 0.0
+        mem = 0.0
+        rst = 0.0
+        while h_left > 0.0:
+            m = _m_from_flux(pp, m0, k, r_on, r_off)
+            tau = m * c_f
+            vinf = ii * m
+            h = min(_hit_time(vv, vinf, tau, v_th, h_left), h_left)
+            a = vv - vinf
+            ome = -math.expm1(-h / tau)
+            flux = vinf * h + a * tau * ome
+            # corrector: M at the midpoint flux
+            m = _m_from_flux(pp + 0.5 * flux, m0, k, r_on, r_off)
+            tau = m * c_f
+            vinf = ii * m
+            t_hit = _hit_time(vv, vinf, tau, v_th, h_left)
+            spiked = t_hit < math.inf
+            h = t_hit if spiked else h_left
+            a = vv - vinf
+            ome = -math.expm1(-h / tau)
+            v_end = vinf + a * (1.0 - ome)
+            flux = vinf * h + a * tau * ome
+            ome2 = ome * (2.0 - ome)
+            mem += (vinf * vinf * h + 2.0 * vinf * a * tau * ome + 0.5 * a * a * tau * ome2) / m
+            src += ii * flux
+            pp += flux
+            t_in += h
+            h_left -= h
+            if spiked:
+                v_end = max(vv, v_th)
+                rst += 0.5 * c_f * (v_end * v_end - v_reset * v_reset)
+                vv = v_reset
+                if cnt == 0:
+                    fst = t_in
+                cnt += 1
+            else:
+                vv = v_end
+                break
+        v[j] = vv
+        phi[j] = pp
+        count[j] = cnt
+        first[j] = fst
+        e_src += src
+        e_mem += mem
+        e_rst += rst
+    return e_src, e_mem, e_rst
+
+
+@nb.njit(parallel=True, **_OPTS)
+def euler_step(v, phi, i_a, dt_s, c_f, v_th, v_reset, m0, k, r_on, r_off, count, first):
+    """Forward-Euler step, eq. (2), in place; returns (source_j, memristor_j, reset_j)."""
+    n = v.size
+    e_src = 0.0
+    e_mem = 0.0
+    e_rst = 0.0
+    for j in nb.prange(n):
+        vv = v[j]
+        m = _m_from_flux(phi[j], m0, k, r_on, r_off)
+        ii = i_a[j]
+        v_new = dt_s / (m * c_f) * (-vv + ii * m) + vv  # eq. (2)
+        e_src += ii * vv * dt_s
+        e_mem += vv * vv / m * dt_s
+        phi[j] += vv * dt_s
+        if v_new >= v_th:
+            e_rst += 0.5 * c_f * (v_new * v_new - v_reset * v_reset)
+            v[j] = v_reset
+            count[j] = 1
+            first[j] = dt_s
+        else:
+            v[j] = v_new
+            count[j] = 0
+            first[j] = math.nan
+    return e_src, e_mem, e_rst
+
+
+def warm_up() -> None:
+    """Compile both kernels (numba caches them on disk after the first call)."""
+    z = np.zeros(2)
+    c = np.zeros(2, dtype=np.int32)
+    for kern in (exact_step, euler_step):
+        kern(z.copy(), z.copy(), z.copy(), 1e-3, 9e-7, 0.02, 0.0, 16e3, -2e8, 100.0, 2e4, c, np.zeros(2))
