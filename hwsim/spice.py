@@ -275,14 +275,16 @@ def run_deck(deck: str, vectors: Iterable[str] | None = None) -> dict[str, NDArr
             ng.clear_output()
             try:
                 ng.load_circuit(deck)
+                loaded = ng.stderr.splitlines() + ng.stdout.splitlines()
+                if any("error" in s.lower() for s in loaded):
+                    raise SpiceError(f"ngspice refused the deck: {_failure_reason(loaded)}")
                 ng.run()
             except (NgSpiceCommandError, NameError) as exc:
-                reason = _failure_reason(list(ng.stderr) + list(ng.stdout)) if hasattr(ng, "stderr") else str(exc)
+                reason = _failure_reason(ng.stderr.splitlines() + ng.stdout.splitlines())
                 raise SpiceError(f"ngspice failed: {reason}") from None
-            err = _failure_reason(ng.stderr) if any(
-                "too small" in s.lower() or "abort" in s.lower() for s in ng.stderr) else None
-            if err:
-                raise SpiceError(f"ngspice failed: {err}")
+            errors = ng.stderr.splitlines()
+            if any("too small" in s.lower() or "abort" in s.lower() for s in errors):
+                raise SpiceError(f"ngspice failed: {_failure_reason(errors)}")
             plot = ng.plot(None, ng.last_plot)
             names = list(plot.keys()) if vectors is None else list(vectors)
             out = {}

@@ -1,0 +1,100 @@
+"""The ``hwsim`` command: thin adapters over the hwsim library.
+
+    hwsim validate [--quick]        SPICE vs behavioural neuron, one row per case
+    hwsim figures [--out DIR]       the paper's device figures (Fig. 2a, 2b, 4)
+
+Errors a user can cause print one line (``hwsim: error: ...``) and exit with status 2;
+a failed validation exits with status 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .errors import MemslamError
+from .params import MemristorParams, NeuronParams, load_params
+
+
+def _load_device(args: argparse.Namespace) -> tuple[NeuronParams, MemristorParams]:
+    """Neuron and memristor parameters from ``--params FILE.toml`` ([neuron], [memristor])."""
+    if not args.params:
+        return NeuronParams(), MemristorParams()
+    from .params import load_toml_table, params_from_mapping
+
+    data = load_toml_table(args.params)
+    unknown = sorted(set(data) - {"neuron", "memristor"})
+    if unknown:
+        raise MemslamError(f"{args.params}: unknown table [{unknown[0]}] (known: [neuron], [memristor])")
+    return (params_from_mapping(NeuronParams, data.get("neuron", {}), f"{args.params} [neuron]"),
+            params_from_mapping(MemristorParams, data.get("memristor", {}), f"{args.params} [memristor]"))
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from . import spice
+    from .validate import TOLERANCES, equivalence_cases, run_case
+
+    neuron, memristor = _load_device(args)
+    spice.find_libngspice()  # fail before printing a header
+    print(f"{'case':24s} {'spikes SPICE/beh':>16s} {'max dt_spike':>13s} {'V rms/V_th':>11s} "
+          f"{'max |dM|/M':>11s}  result")
+    failed = 0
+    cases = list(equivalence_cases(quick=args.quick))
+    for case in cases:
+        r = run_case(case, spice.simulate_neuron, neuron, memristor)
+        ok = r.passed()
+        failed += not ok
+        dt = "n/a" if r.max_spike_dt_s != r.max_spike_dt_s else f"{r.max_spike_dt_s * 1e3:.4f} ms"
+        print(f"{r.name:24s} {f'{r.n_spikes_ref}/{r.n_spikes_model}':>16s} {dt:>13s} "
+              f"{r.v_rms_frac_vth * 100:10.4f}% {r.m_max_rel:11.2e}  {'ok' if ok else 'FAIL'}",
+              flush=True)
+    print(f"{len(cases) - failed} passed, {failed} failed "
+          f"(bounds: spike {TOLERANCES['spike_time_s'] * 1e3:g} ms, V rms {TOLERANCES['v_rms_frac_vth']:.0%} "
+          f"of V_th, M {TOLERANCES['m_rel']:.1%})")
+    return 1 if failed else 0
+
+
+def cmd_figures(args: argparse.Namespace) -> int:
+    from .figures import make_figures
+
+    neuron, memristor = _load_device(args)
+    for path in make_figures(args.out, neuron, memristor):
+        print(path)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="hwsim", description="memslam device and circuit layer")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("validate", help="SPICE vs behavioural MLIF neuron equivalence cases")
+    p.add_argument("--quick", action="store_true", help="the step, one pulse train and 5 random stimuli")
+    p.add_argument("--params", type=Path, help="TOML with [neuron] and [memristor] tables")
+    p.set_defaults(func=cmd_validate)
+
+    p = sub.add_parser("figures", help="regenerate the paper's Fig. 2a, 2b and 4 (SPICE over behavioural)")
+    p.add_argument("--out", type=Path, default=Path("reports/figures"), help="output folder")
+    p.add_argument("--params", type=Path, help="TOML with [neuron] and [memristor] tables")
+    p.set_defaults(func=cmd_figures)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 0
+    try:
+        return int(args.func(args) or 0)
+    except MemslamError as exc:
+        print(f"hwsim: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("hwsim: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
