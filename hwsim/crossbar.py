@@ -1,0 +1,490 @@
+"""Memristive crossbar tiles: signed weights -> differential conductance pairs, event-driven read.
+
+A signed weight matrix ``W`` (n_in rows x n_out columns; row i is the presynaptic cell,
+column j the postsynaptic one) is stored as pairs of devices per cell,
+
+    G+ = G_min + dG max(W, 0) / w_scale,   G- = G_min + dG max(-W, 0) / w_scale,
+    G_min = 1/R_OFF,  G_max = 1/R_ON,  dG = G_max - G_min,
+
+so that a read with voltage V_read on the rows that spiked gives the column currents
+I_j = V_read sum_i (G+_ij - G-_ij) = V_read (dG / w_scale) sum_i W_ij (eq. 16 and eq. 18,
+with the inhibitory kernel as the negative part of one signed matrix, eq. 19).
+
+The matrix is cut into tiles of ``tile_rows`` x ``tile_cols``; only tiles holding a weight
+are instantiated. A spike of row i is routed to the tiles where row i has a weight, and
+there drives the row's word-line segment: every cell of that segment is read (also cells
+that hold no weight, whose pair G_min - G_min cancels), every column of a driven tile is
+integrated once per step.
+
+Non-ideal devices: optional quantisation to L conductance levels, seeded lognormal
+device-to-device variability (median-preserving, clipped to [G_min, G_max]) and
+stuck-at-G_max / stuck-at-G_min faults. Variability and faults are applied to every device
+of every driven word-line segment (the empty cells are materialised then, since their
+pairs no longer cancel); the ideal mapping stores only the programmed cells.
+
+References
+----------
+Pirozzo et al. 2025, Section 4, eqs. (14)-(19); ERRATA.md (eq. 14's "var" is a standard
+deviation, eq. 17 is the wrap-around distance (x' - i) mod n).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import ParameterError, StimulusError
+from .params import MemristorParams
+
+__all__ = [
+    "CrossbarConfig",
+    "Crossbar",
+    "TileCounters",
+    "gaussian_kernel_1d",
+    "gaussian_kernel_3d",
+    "wraparound_weight_matrix",
+    "FAULT_NONE",
+    "FAULT_STUCK_ON",
+    "FAULT_STUCK_OFF",
+]
+
+FAULT_NONE, FAULT_STUCK_ON, FAULT_STUCK_OFF = 0, 1, 2
+
+
+# ---------------------------------------------------------------------------------------
+# Kernels of the pose-cell network (eqs. 14-18)
+# ---------------------------------------------------------------------------------------
+
+def gaussian_kernel_1d(sigma_cells: float, radius_cells: int) -> NDArray[np.float64]:
+    """eq. (14) on offsets -radius..radius; ``sigma_cells`` is the paper's "var" (a s.d.)."""
+    if not (math.isfinite(sigma_cells) and sigma_cells > 0):
+        raise ParameterError(f"gaussian kernel: sigma_cells must be > 0, got {sigma_cells!r}")
+    if int(radius_cells) != radius_cells or radius_cells < 0:
+        raise ParameterError(f"gaussian kernel: radius_cells must be an integer >= 0, got {radius_cells!r}")
+    i = np.arange(-int(radius_cells), int(radius_cells) + 1, dtype=np.float64)
+    return np.exp(-(i**2) / (2.0 * sigma_cells**2)) / (sigma_cells * math.sqrt(2.0 * math.pi))  # eq. (14)
+
+
+def gaussian_kernel_3d(sigma_cells: float | Sequence[float], radius_cells: int | Sequence[int]
+                       ) -> NDArray[np.float64]:
+    """eq. (15): eps_abc = eps_a eps_b eps_c, one sigma and radius per axis (or one for all)."""
+    sig = np.broadcast_to(np.asarray(sigma_cells, dtype=np.float64), (3,))
+    rad = np.broadcast_to(np.asarray(radius_cells), (3,))
+    ea, eb, ec = (gaussian_kernel_1d(float(s), int(r)) for s, r in zip(sig, rad))
+    return ea[:, None, None] * eb[None, :, None] * ec[None, None, :]  # eq. (15)
+
+
+def wraparound_weight_matrix(grid_shape: Sequence[int], kernel: ArrayLike) -> sp.csr_matrix:
+    """Weight matrix W (N x N, N = prod(grid_shape)) of a wrap-around convolution.
+
+    ``W[i, j] = kernel[d + r]`` with d = (x_j - x_i) wrapped into [-r, r] per axis
+    (eqs. 16-18 with eq. 17's (x' - i) mod n), so that ``s @ W`` for a flat spike vector
+    ``s`` equals ``scipy.ndimage.convolve(s.reshape(grid_shape), kernel, mode="wrap")``.
+    Cells are flattened in C order. Each kernel axis must be odd and no longer than the grid.
+    """
+    shape = tuple(int(n) for n in grid_shape)
+    k = np.asarray(kernel, dtype=np.float64)
+    if len(shape) != k.ndim or not shape:
+        raise ParameterError(f"kernel of {k.ndim} dimensions for a grid of shape {shape}")
+    if any(n < 1 for n in shape):
+        raise ParameterError(f"grid shape must be positive, got {shape}")
+    if any(m % 2 == 0 or m > n for m, n in zip(k.shape, shape)):
+        raise ParameterError(f"kernel shape {k.shape} must be odd and fit in the grid {shape}")
+    if not np.all(np.isfinite(k)):
+        raise ParameterError("kernel contains non-finite values")
+    n_cells = int(np.prod(shape))
+    src = np.unravel_index(np.arange(n_cells), shape)
+    offsets = np.argwhere(k != 0)  # kernel indices; offset d = index - r
+    radius = np.array([(m - 1) // 2 for m in k.shape])
+    rows = np.tile(np.arange(n_cells, dtype=np.int64), len(offsets))
+    cols = np.zeros(rows.size, dtype=np.int64)
+    vals = np.repeat(k[tuple(offsets.T)], n_cells)
+    stride = 1
+    for ax in range(len(shape) - 1, -1, -1):
+        d = np.repeat(offsets[:, ax] - radius[ax], n_cells)
+        coord = (np.tile(src[ax], len(offsets)) + d) % shape[ax]  # eq. (17), wrap-around
+        cols += coord * stride
+        stride *= shape[ax]
+    w = sp.coo_matrix((vals, (rows, cols)), shape=(n_cells, n_cells)).tocsr()  # duplicates summed
+    w.sort_indices()
+    return w
+
+
+# ---------------------------------------------------------------------------------------
+# Configuration and counters
+# ---------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class CrossbarConfig:
+    """How weights become devices.
+
+    Attributes
+    ----------
+    tile_rows, tile_cols : tile size R x C (cells).
+    levels : number of programmable conductance levels L (>= 2), 0 for analog.
+    sigma : lognormal sigma of device-to-device variability (0: none).
+    stuck_on_rate, stuck_off_rate : probability that a device is stuck at G_max / G_min.
+    seed : seed of the variability and fault draws.
+    w_scale : weight mapped to G_max - G_min; 0 means max |W|.
+    """
+
+    tile_rows: int = 64
+    tile_cols: int = 64
+    levels: int = 0
+    sigma: float = 0.0
+    stuck_on_rate: float = 0.0
+    stuck_off_rate: float = 0.0
+    seed: int = 0
+    w_scale: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("tile_rows", "tile_cols", "levels", "seed"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+                raise ParameterError(f"CrossbarConfig.{name}: expected an integer, got {v!r}")
+        if self.tile_rows < 1 or self.tile_cols < 1:
+            raise ParameterError(f"CrossbarConfig: tile rows and cols must be >= 1, got "
+                                 f"{self.tile_rows} x {self.tile_cols}")
+        if self.levels == 1 or self.levels < 0:
+            raise ParameterError(f"CrossbarConfig.levels: need 0 (analog) or >= 2, got {self.levels}")
+        for name in ("sigma", "stuck_on_rate", "stuck_off_rate", "w_scale"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ParameterError(f"CrossbarConfig.{name}: must be a finite number >= 0, got {v!r}")
+        if self.stuck_on_rate + self.stuck_off_rate > 1:
+            raise ParameterError("CrossbarConfig: stuck_on_rate + stuck_off_rate must be <= 1")
+
+    @property
+    def ideal(self) -> bool:
+        """No variability and no faults (quantisation may still apply)."""
+        return self.sigma == 0 and self.stuck_on_rate == 0 and self.stuck_off_rate == 0
+
+
+@dataclass(frozen=True)
+class TileCounters:
+    """Event counts of a crossbar since construction or the last reset.
+
+    Per-tile arrays are indexed like :attr:`Crossbar.tiles`; ``output_spikes`` is per
+    column band (the neurons sit at the foot of each tile column, after the partial
+    column currents of the band's tiles are summed).
+    """
+
+    tile_rows: int
+    tile_cols: int
+    tiles: NDArray[np.int64]                 # (n_tiles, 2): tile row, tile column
+    steps: int
+    n_neurons: int
+    row_activations: NDArray[np.int64]       # word-line segments driven
+    cell_reads: NDArray[np.int64]            # cells on driven segments
+    column_integrations: NDArray[np.int64]   # columns integrated (all columns of a driven tile, per step)
+    synaptic_events: NDArray[np.int64]       # programmed cells read (nonzero weights delivered)
+    read_conductance_s: NDArray[np.float64]  # sum of G+ + G- over the cells read (S)
+    output_spikes: NDArray[np.int64]         # per column band
+
+    @property
+    def n_tiles(self) -> int:
+        return int(self.tiles.shape[0])
+
+    def totals(self) -> dict[str, Any]:
+        return {
+            "tile_rows": self.tile_rows, "tile_cols": self.tile_cols, "n_tiles": self.n_tiles,
+            "steps": self.steps, "n_neurons": self.n_neurons,
+            "row_activations": int(self.row_activations.sum()),
+            "cell_reads": int(self.cell_reads.sum()),
+            "column_integrations": int(self.column_integrations.sum()),
+            "synaptic_events": int(self.synaptic_events.sum()),
+            "read_conductance_s": float(self.read_conductance_s.sum()),
+            "output_spikes": int(self.output_spikes.sum()),
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready: totals plus the per-tile arrays as lists."""
+        d = self.totals()
+        d["per_tile"] = {
+            "tile_row": self.tiles[:, 0].tolist(), "tile_col": self.tiles[:, 1].tolist(),
+            "row_activations": self.row_activations.tolist(), "cell_reads": self.cell_reads.tolist(),
+            "column_integrations": self.column_integrations.tolist(),
+            "synaptic_events": self.synaptic_events.tolist(),
+            "read_conductance_s": self.read_conductance_s.tolist(),
+        }
+        d["output_spikes_per_column_band"] = self.output_spikes.tolist()
+        return d
+
+
+# ---------------------------------------------------------------------------------------
+# Mapping
+# ---------------------------------------------------------------------------------------
+
+def _as_csr(weights: Any) -> sp.csr_matrix:
+    if sp.issparse(weights):
+        w = sp.csr_matrix(weights, dtype=np.float64)
+        data = w.data
+    else:
+        try:
+            arr = np.asarray(weights, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ParameterError("weights: not a numeric matrix") from None
+        if arr.ndim != 2:
+            raise ParameterError(f"weights: expected a 2-D matrix (n_in x n_out), got shape {arr.shape}")
+        data = arr
+        w = None
+    if not np.all(np.isfinite(data)):
+        raise ParameterError("weights: contain NaN or infinite values")
+    if w is None:
+        w = sp.csr_matrix(data)
+    if w.shape[0] < 1 or w.shape[1] < 1:
+        raise ParameterError(f"weights: expected at least one row and one column, got shape {w.shape}")
+    w = w.copy()
+    w.sum_duplicates()
+    w.eliminate_zeros()
+    w.sort_indices()
+    return w
+
+
+def _quantise(g_s: NDArray, g_min_s: float, g_max_s: float, levels: int) -> NDArray:
+    """Round to the nearest of L equally spaced conductance levels in [G_min, G_max]."""
+    steps = levels - 1
+    return g_min_s + (g_max_s - g_min_s) * np.rint((g_s - g_min_s) / (g_max_s - g_min_s) * steps) / steps
+
+
+class Crossbar:
+    """A weight matrix programmed into differential memristor pairs, in tiles.
+
+    Build with :meth:`from_weights`. State lives in CSR-ordered arrays over the stored
+    cells (``indptr``, ``indices``, ``gp_s``, ``gm_s``); counters tick on every read.
+
+    Attributes
+    ----------
+    n_in, n_out : matrix shape.
+    g_min_s, g_max_s : 1/R_OFF and 1/R_ON (S).
+    w_scale : weight that maps to a differential conductance of G_max - G_min.
+    tiles : (n_tiles, 2) tile row and column of each instantiated tile.
+    """
+
+    def __init__(self) -> None:  # use from_weights
+        raise TypeError("use Crossbar.from_weights(weights, config, memristor)")
+
+    @classmethod
+    def from_weights(cls, weights: Any, config: CrossbarConfig | None = None,
+                     memristor: MemristorParams | None = None) -> "Crossbar":
+        """Map ``weights`` (dense array or scipy.sparse, n_in x n_out) onto tiles."""
+        self = object.__new__(cls)
+        cfg = config if config is not None else CrossbarConfig()
+        mem = memristor if memristor is not None else MemristorParams()
+        w = _as_csr(weights)
+        self.config, self.memristor = cfg, mem
+        self.n_in, self.n_out = w.shape
+        self.g_min_s, self.g_max_s = 1.0 / mem.r_off_ohm, 1.0 / mem.r_on_ohm
+        w_abs_max = float(np.max(np.abs(w.data))) if w.nnz else 0.0
+        self.w_scale = float(cfg.w_scale) if cfg.w_scale > 0 else (w_abs_max if w_abs_max > 0 else 1.0)
+        if w_abs_max > self.w_scale * (1 + 1e-12):
+            raise ParameterError(f"weights: max |W| = {w_abs_max:g} exceeds w_scale = {self.w_scale:g}")
+        R, C = cfg.tile_rows, cfg.tile_cols
+        self.n_tile_rows = -(-self.n_in // R)
+        self.n_tile_cols = -(-self.n_out // C)
+
+        # (row, tile) routing pairs of the programmed cells, in CSR order
+        nz_row = np.repeat(np.arange(self.n_in, dtype=np.int64), np.diff(w.indptr))
+        nz_tcol = w.indices.astype(np.int64) // C
+        key = nz_row * self.n_tile_cols + nz_tcol
+        new_pair = np.ones(key.size, dtype=bool)
+        new_pair[1:] = key[1:] != key[:-1]
+        pair_first = np.flatnonzero(new_pair)
+        pair_row = nz_row[pair_first]
+        pair_tcol = nz_tcol[pair_first]
+        pair_nnz = np.diff(np.append(pair_first, key.size)).astype(np.int64)
+        tile_keys = np.unique((pair_row // R) * self.n_tile_cols + pair_tcol)
+        self.tiles = np.stack([tile_keys // self.n_tile_cols, tile_keys % self.n_tile_cols], axis=1)
+        pair_tile = np.searchsorted(tile_keys, (pair_row // R) * self.n_tile_cols + pair_tcol)
+        self.tile_ncols = (np.minimum((self.tiles[:, 1] + 1) * C, self.n_out) - self.tiles[:, 1] * C
+                           ).astype(np.int64)
+        self._pair_ptr = np.zeros(self.n_in + 1, dtype=np.int64)
+        np.cumsum(np.bincount(pair_row, minlength=self.n_in), out=self._pair_ptr[1:])
+        self._pair_tile = pair_tile.astype(np.int64)
+        self._pair_nnz = pair_nnz
+        pair_ncols = self.tile_ncols[pair_tile]
+
+        if cfg.ideal:
+            indptr, indices, w_cell = w.indptr.astype(np.int64), w.indices.astype(np.int64), w.data
+            seg_start, seg_len = pair_first, pair_nnz
+        else:
+            # materialise every cell of every driven segment: empty pairs no longer cancel
+            seg_len = pair_ncols
+            total = int(seg_len.sum())
+            seg_start = np.zeros(seg_len.size, dtype=np.int64)
+            np.cumsum(seg_len[:-1], out=seg_start[1:])
+            cell_row = np.repeat(pair_row, seg_len)
+            cell_col = np.repeat(pair_tcol * C, seg_len) + (np.arange(total) - np.repeat(seg_start, seg_len))
+            pos = np.searchsorted(cell_row * self.n_out + cell_col,
+                                  nz_row * self.n_out + w.indices.astype(np.int64))
+            w_cell = np.zeros(total)
+            w_cell[pos] = w.data
+            indices = cell_col
+            indptr = np.zeros(self.n_in + 1, dtype=np.int64)
+            np.cumsum(np.bincount(cell_row, minlength=self.n_in), out=indptr[1:])
+
+        dg = self.g_max_s - self.g_min_s
+        gp = self.g_min_s + dg * np.maximum(w_cell, 0.0) / self.w_scale
+        gm = self.g_min_s + dg * np.maximum(-w_cell, 0.0) / self.w_scale
+        if cfg.levels:
+            gp = _quantise(gp, self.g_min_s, self.g_max_s, cfg.levels)
+            gm = _quantise(gm, self.g_min_s, self.g_max_s, cfg.levels)
+        self.fault_p = np.zeros(gp.size, dtype=np.int8)
+        self.fault_m = np.zeros(gm.size, dtype=np.int8)
+        if not cfg.ideal:
+            rng = np.random.default_rng(cfg.seed)
+            if cfg.sigma > 0:  # median-preserving lognormal, bounded by the device's range
+                gp = np.clip(gp * np.exp(cfg.sigma * rng.standard_normal(gp.size)), self.g_min_s, self.g_max_s)
+                gm = np.clip(gm * np.exp(cfg.sigma * rng.standard_normal(gm.size)), self.g_min_s, self.g_max_s)
+            for g, fault in ((gp, self.fault_p), (gm, self.fault_m)):
+                u = rng.random(g.size)
+                on = u < cfg.stuck_on_rate
+                off = ~on & (u < cfg.stuck_on_rate + cfg.stuck_off_rate)
+                g[on], g[off] = self.g_max_s, self.g_min_s
+                fault[on], fault[off] = FAULT_STUCK_ON, FAULT_STUCK_OFF
+        self.indptr, self.indices = indptr, indices
+        self.gp_s, self.gm_s = gp, gm
+        self.gdiff_s = gp - gm
+
+        # sum of G+ + G- over each driven segment, the cells not stored being G_min pairs
+        seg_g = np.add.reduceat(gp + gm, seg_start) if seg_start.size else np.zeros(0)
+        self._pair_g_s = seg_g + (pair_ncols - seg_len) * 2.0 * self.g_min_s
+        self._pair_ncols = pair_ncols
+        self.reset_counters()
+        return self
+
+    # --- geometry ------------------------------------------------------------------------
+    @property
+    def n_tiles(self) -> int:
+        return int(self.tiles.shape[0])
+
+    @property
+    def gain_s_per_weight(self) -> float:
+        """Differential conductance per unit weight, (G_max - G_min) / w_scale (S)."""
+        return (self.g_max_s - self.g_min_s) / self.w_scale
+
+    def effective_weights(self) -> sp.csr_matrix:
+        """The weights the devices hold: (G+ - G-) / gain, as a sparse matrix."""
+        m = sp.csr_matrix((self.gdiff_s / self.gain_s_per_weight, self.indices, self.indptr),
+                          shape=(self.n_in, self.n_out))
+        return m
+
+    def tile_conductances(self, tile: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Dense (G+, G-) of tile ``tile`` (index into :attr:`tiles`), cells without a device pair at G_min."""
+        if not 0 <= tile < self.n_tiles:
+            raise ParameterError(f"tile index {tile} out of range (0..{self.n_tiles - 1})")
+        R, C = self.config.tile_rows, self.config.tile_cols
+        tr, tc = (int(x) for x in self.tiles[tile])
+        r0, r1 = tr * R, min((tr + 1) * R, self.n_in)
+        c0, c1 = tc * C, min((tc + 1) * C, self.n_out)
+        gp = np.full((r1 - r0, c1 - c0), self.g_min_s)
+        gm = gp.copy()
+        for r in range(r0, r1):
+            p0, p1 = self.indptr[r], self.indptr[r + 1]
+            cols = self.indices[p0:p1]
+            sel = (cols >= c0) & (cols < c1)
+            gp[r - r0, cols[sel] - c0] = self.gp_s[p0:p1][sel]
+            gm[r - r0, cols[sel] - c0] = self.gm_s[p0:p1][sel]
+        return gp, gm
+
+    # --- reading ---------------------------------------------------------------------------
+    def _rows(self, spiked_rows: ArrayLike) -> NDArray[np.int64]:
+        r = np.asarray(spiked_rows)
+        if r.dtype == bool:
+            if r.size != self.n_in:
+                raise StimulusError(f"spiked rows: boolean mask of {r.size} entries for {self.n_in} rows")
+            return np.flatnonzero(r.ravel()).astype(np.int64)
+        if r.size == 0:
+            return np.zeros(0, dtype=np.int64)
+        if not np.issubdtype(r.dtype, np.integer):
+            raise StimulusError(f"spiked rows: expected row indices or a boolean mask, got dtype {r.dtype}")
+        r = r.ravel().astype(np.int64)
+        if r.min() < 0 or r.max() >= self.n_in:
+            raise StimulusError(f"spiked rows: index out of range 0..{self.n_in - 1}")
+        return r
+
+    def read_conductance(self, spiked_rows: ArrayLike) -> NDArray[np.float64]:
+        """One read step: sum of G+ - G- over the rows that spiked, per column (S).
+
+        A row listed twice is read twice (two spikes in one step). Ticks the counters.
+        """
+        rows = self._rows(spiked_rows)
+        out = np.zeros(self.n_out)
+        self._stamp += 1
+        self._steps += 1
+        _read(rows, self.indptr, self.indices, self.gdiff_s, out, self._pair_ptr, self._pair_tile,
+              self._pair_nnz, self._pair_ncols, self._pair_g_s, self.tile_ncols, self._c_row,
+              self._c_cell, self._c_col, self._c_syn, self._c_g, self._tile_stamp, self._stamp)
+        return out
+
+    def read(self, spiked_rows: ArrayLike, v_read_v: float) -> NDArray[np.float64]:
+        """Column currents (A) with the columns at virtual ground: I = V_read sum (G+ - G-)."""
+        return v_read_v * self.read_conductance(spiked_rows)
+
+    def read_weighted(self, spiked_rows: ArrayLike) -> NDArray[np.float64]:
+        """The same read in weight units: sum over spiked rows of the effective weights."""
+        return self.read_conductance(spiked_rows) / self.gain_s_per_weight
+
+    def count_output_spikes(self, spikes: ArrayLike) -> None:
+        """Tick the output-spike counters with the spikes (bool or counts) of the n_out neurons."""
+        s = np.asarray(spikes).ravel()
+        if s.size != self.n_out:
+            raise StimulusError(f"output spikes: {s.size} entries for {self.n_out} columns")
+        band = np.arange(self.n_out) // self.config.tile_cols
+        self._c_out += np.bincount(band, weights=s.astype(np.float64),
+                                   minlength=self.n_tile_cols).astype(np.int64)
+
+    # --- counters --------------------------------------------------------------------------
+    def reset_counters(self) -> None:
+        n = self.n_tiles
+        self._c_row = np.zeros(n, dtype=np.int64)
+        self._c_cell = np.zeros(n, dtype=np.int64)
+        self._c_col = np.zeros(n, dtype=np.int64)
+        self._c_syn = np.zeros(n, dtype=np.int64)
+        self._c_g = np.zeros(n, dtype=np.float64)
+        self._c_out = np.zeros(self.n_tile_cols, dtype=np.int64)
+        self._tile_stamp = np.zeros(n, dtype=np.int64)
+        self._stamp = 0
+        self._steps = 0
+
+    def counters(self) -> TileCounters:
+        """A snapshot (copies) of the counters."""
+        return TileCounters(
+            tile_rows=self.config.tile_rows, tile_cols=self.config.tile_cols, tiles=self.tiles.copy(),
+            steps=self._steps, n_neurons=self.n_out, row_activations=self._c_row.copy(),
+            cell_reads=self._c_cell.copy(), column_integrations=self._c_col.copy(),
+            synaptic_events=self._c_syn.copy(), read_conductance_s=self._c_g.copy(),
+            output_spikes=self._c_out.copy())
+
+
+# ---------------------------------------------------------------------------------------
+# The read kernel: numba when available, the same loop in numpy otherwise
+# ---------------------------------------------------------------------------------------
+
+def _read_py(rows, indptr, indices, gdiff, out, pair_ptr, pair_tile, pair_nnz, pair_ncols, pair_g,
+             tile_ncols, c_row, c_cell, c_col, c_syn, c_g, tile_stamp, stamp):  # pragma: no cover
+    for r in rows:
+        for p in range(indptr[r], indptr[r + 1]):
+            out[indices[p]] += gdiff[p]
+        for q in range(pair_ptr[r], pair_ptr[r + 1]):
+            t = pair_tile[q]
+            c_row[t] += 1
+            c_cell[t] += pair_ncols[q]
+            c_syn[t] += pair_nnz[q]
+            c_g[t] += pair_g[q]
+            if tile_stamp[t] != stamp:
+                tile_stamp[t] = stamp
+                c_col[t] += tile_ncols[t]
+
+
+try:
+    import numba as _nb
+
+    _read = _nb.njit(cache=True, nogil=True)(_read_py)
+except ImportError:  # pragma: no cover - numba is a pinned dependency
+    _read = _read_py

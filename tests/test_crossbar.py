@@ -1,0 +1,277 @@
+"""Crossbar mapping and event-driven read (hwsim.crossbar).
+
+Tolerances: the read sums at most a few hundred float64 products, so 1e-12 relative to the
+largest weight covers rounding; quantisation errors are bounded by half a level.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.ndimage as ndi
+import scipy.sparse as sp
+
+from hwsim.crossbar import (FAULT_NONE, FAULT_STUCK_OFF, FAULT_STUCK_ON, Crossbar, CrossbarConfig,
+                            gaussian_kernel_1d, gaussian_kernel_3d, wraparound_weight_matrix)
+from hwsim.errors import MemslamError, ParameterError, StimulusError
+from hwsim.params import MemristorParams
+
+GRID = (6, 6, 8)
+
+
+def _spikes(rng, n, p=0.15):
+    return rng.random(n) < p
+
+
+def _occupied_tiles_dense(w, r, c):
+    """Independent count: blocks of the dense matrix that hold a nonzero."""
+    d = w.toarray() if sp.issparse(w) else np.asarray(w)
+    return sum(bool(np.any(d[i:i + r, j:j + c])) for i in range(0, d.shape[0], r)
+               for j in range(0, d.shape[1], c))
+
+
+def test_gaussian_kernel_is_eq14_with_sigma_as_standard_deviation():
+    k = gaussian_kernel_1d(2.0, 40)
+    i = np.arange(-40, 41)
+    # a normal density of s.d. 2 cells: unit area and variance 4 (ERRATA: "var" is a s.d.)
+    assert k.sum() == pytest.approx(1.0, abs=1e-12)
+    assert (k * i**2).sum() == pytest.approx(4.0, rel=1e-9)
+    k3 = gaussian_kernel_3d((1.0, 1.5, 2.0), (2, 3, 4))
+    assert k3.shape == (5, 7, 9)
+    np.testing.assert_allclose(k3[1, 2, 3], gaussian_kernel_1d(1.0, 2)[1] * gaussian_kernel_1d(1.5, 3)[2]
+                               * gaussian_kernel_1d(2.0, 4)[3], rtol=1e-15)  # eq. (15)
+
+
+@pytest.mark.parametrize("grid", [GRID, (5, 7, 9), (8, 4, 6)])
+@pytest.mark.parametrize("tile", [(64, 64), (16, 16), (7, 13), (1, 1)])
+def test_event_driven_read_equals_wraparound_convolution(grid, tile):
+    rng = np.random.default_rng(sum(grid) + tile[0])
+    # a random, asymmetric kernel catches flipped offsets and axis order; eq. (19) signed
+    kernel = rng.normal(size=(3, 3, 5)) if grid[2] >= 5 else rng.normal(size=(3, 3, 3))
+    w = wraparound_weight_matrix(grid, kernel)
+    xb = Crossbar.from_weights(w, CrossbarConfig(tile_rows=tile[0], tile_cols=tile[1]))
+    for _ in range(3):
+        s = _spikes(rng, w.shape[0])
+        ref = ndi.convolve(s.reshape(grid).astype(float), kernel, mode="wrap").ravel()
+        np.testing.assert_allclose(xb.read_weighted(s), ref, rtol=0, atol=1e-12 * np.abs(kernel).max())
+    assert xb.n_tiles == _occupied_tiles_dense(w, *tile)
+
+
+def test_gaussian_excitation_minus_inhibition_read_equals_fft_convolution():
+    rng = np.random.default_rng(3)
+    exc = gaussian_kernel_3d(1.0, 2)  # eqs. (14)-(16)
+    inh = np.zeros_like(exc)
+    inh[1:4, 1:4, 1:4] = 3.0 * gaussian_kernel_3d(2.0, 1)  # eq. (18): psi, subtracted (eq. 19)
+    kernel = exc - inh
+    w = wraparound_weight_matrix(GRID, kernel)
+    assert w.min() < 0 < w.max()
+    xb = Crossbar.from_weights(w, CrossbarConfig(tile_rows=32, tile_cols=32))
+    s = _spikes(rng, w.shape[0]).reshape(GRID).astype(float)
+    # circular convolution by FFT: the kernel centred at index 0 of a grid-sized array
+    padded = np.zeros(GRID)
+    padded[:5, :5, :5] = kernel
+    padded = np.roll(padded, (-2, -2, -2), axis=(0, 1, 2))
+    ref = np.real(np.fft.ifftn(np.fft.fftn(s) * np.fft.fftn(padded))).ravel()
+    np.testing.assert_allclose(xb.read_weighted(s.ravel() > 0), ref, atol=1e-12)
+    # currents in amperes follow from the gain and the read voltage
+    i_a = xb.read(s.ravel() > 0, v_read_v=0.1)
+    np.testing.assert_allclose(i_a, 0.1 * xb.gain_s_per_weight * ref, atol=1e-14)
+
+
+def test_read_counts_every_spike_and_repeated_rows():
+    w = wraparound_weight_matrix(GRID, gaussian_kernel_3d(1.0, 1))
+    xb = Crossbar.from_weights(w, CrossbarConfig(tile_rows=16, tile_cols=16))
+    once = xb.read_weighted(np.array([5]))
+    twice = xb.read_weighted(np.array([5, 5]))
+    np.testing.assert_allclose(twice, 2 * once, rtol=1e-15)
+    c = xb.counters()
+    assert c.steps == 2
+    assert c.synaptic_events.sum() == 3 * 27  # three spikes of a 3x3x3 kernel
+    xb.reset_counters()
+    assert xb.counters().synaptic_events.sum() == 0 and xb.counters().steps == 0
+
+
+def test_counters_against_a_hand_count():
+    # 4 x 6 matrix in 2 x 3 tiles: tiles (0,0), (0,1), (1,1) hold weights; (1,0) is empty
+    w = np.zeros((4, 6))
+    w[0, 0] = 1.0
+    w[0, 4] = -0.5
+    w[1, 5] = 0.25
+    w[3, 3] = 2.0
+    xb = Crossbar.from_weights(w, CrossbarConfig(tile_rows=2, tile_cols=3))
+    assert xb.n_tiles == 3
+    assert sorted(map(tuple, xb.tiles.tolist())) == [(0, 0), (0, 1), (1, 1)]
+    xb.read_conductance(np.array([0, 1, 2]))  # row 2 has no weight: routed nowhere
+    xb.read_conductance(np.array([3]))
+    c = xb.counters()
+    t = {tuple(rc): k for k, rc in enumerate(xb.tiles.tolist())}
+    assert c.row_activations[t[0, 0]] == 1 and c.row_activations[t[0, 1]] == 2
+    assert c.row_activations[t[1, 1]] == 1
+    assert c.cell_reads.sum() == 4 * 3  # four driven 3-cell segments
+    assert c.column_integrations.sum() == 3 * 3  # step 1: two tiles, step 2: one tile
+    assert c.synaptic_events.sum() == 4
+    g0, g1 = xb.g_min_s, xb.g_max_s
+    dg = (g1 - g0) / 2.0  # w_scale = 2
+    # G+ + G- over the 12 cells read: 24 devices at G_min, plus one device per weight
+    expected_g = 24 * g0 + (1.0 + 0.5 + 0.25 + 2.0) * dg
+    assert c.read_conductance_s.sum() == pytest.approx(expected_g, rel=1e-12)
+    xb.count_output_spikes(np.array([1, 0, 0, 2, 0, 1]))
+    assert xb.counters().output_spikes.tolist() == [1, 3]
+
+
+def test_sparse_and_dense_weights_give_the_same_crossbar():
+    rng = np.random.default_rng(5)
+    d = rng.normal(size=(40, 30)) * (rng.random((40, 30)) < 0.1)
+    a = Crossbar.from_weights(d, CrossbarConfig(tile_rows=8, tile_cols=8))
+    b = Crossbar.from_weights(sp.csc_matrix(d), CrossbarConfig(tile_rows=8, tile_cols=8))
+    assert a.n_tiles == b.n_tiles == _occupied_tiles_dense(d, 8, 8)
+    np.testing.assert_array_equal(a.gdiff_s, b.gdiff_s)
+    np.testing.assert_allclose(a.effective_weights().toarray(), d, atol=1e-13)
+
+
+@pytest.mark.parametrize("levels", [2, 5, 16, 256])
+def test_program_then_read_within_quantisation_error(levels):
+    rng = np.random.default_rng(levels)
+    w = rng.uniform(-1.5, 1.5, size=(50, 70)) * (rng.random((50, 70)) < 0.3)
+    xb = Crossbar.from_weights(w, CrossbarConfig(tile_rows=16, tile_cols=32, levels=levels))
+    half_level = xb.w_scale / (levels - 1) / 2
+    err = np.abs(xb.effective_weights().toarray() - w)
+    assert err.max() <= half_level * (1 + 1e-9)
+    assert err.max() > 0.2 * half_level  # the bound is tight, i.e. quantisation did happen
+    # conductances sit on the L levels inside [1/R_OFF, 1/R_ON]
+    k = (xb.gp_s - xb.g_min_s) / (xb.g_max_s - xb.g_min_s) * (levels - 1)
+    np.testing.assert_allclose(k, np.rint(k), atol=1e-9)
+    # reading one row at a time returns the programmed row
+    for r in rng.choice(50, 5, replace=False):
+        np.testing.assert_allclose(xb.read_weighted(np.array([r])), w[r], atol=half_level * (1 + 1e-9))
+
+
+def test_analog_mapping_is_exact_and_in_range():
+    rng = np.random.default_rng(11)
+    w = rng.normal(size=(20, 20))
+    mem = MemristorParams()
+    xb = Crossbar.from_weights(w, CrossbarConfig(tile_rows=8, tile_cols=8), mem)
+    np.testing.assert_allclose(xb.effective_weights().toarray(), w, atol=1e-13)
+    for g in (xb.gp_s, xb.gm_s):
+        assert g.min() >= 1 / mem.r_off_ohm * (1 - 1e-15) and g.max() <= 1 / mem.r_on_ohm * (1 + 1e-15)
+    # one device of each pair stays at G_min: a differential pair, not two active devices
+    assert np.all(np.minimum(xb.gp_s, xb.gm_s) == xb.g_min_s)
+    assert xb.gp_s.max() == pytest.approx(1 / mem.r_on_ohm)  # the largest |W| maps to R_ON
+
+
+def _nonideal(seed, sigma=0.2, on=0.02, off=0.03):
+    w = wraparound_weight_matrix(GRID, gaussian_kernel_3d(1.0, 1))
+    return Crossbar.from_weights(w, CrossbarConfig(tile_rows=16, tile_cols=16, sigma=sigma,
+                                                   stuck_on_rate=on, stuck_off_rate=off, seed=seed))
+
+
+def test_variability_and_faults_are_reproducible_per_seed():
+    a, b, c = _nonideal(7), _nonideal(7), _nonideal(8)
+    np.testing.assert_array_equal(a.gp_s, b.gp_s)
+    np.testing.assert_array_equal(a.gm_s, b.gm_s)
+    np.testing.assert_array_equal(a.fault_p, b.fault_p)
+    assert not np.array_equal(a.gp_s, c.gp_s)
+    assert not np.array_equal(a.fault_m, c.fault_m)
+
+
+def test_faults_have_the_requested_rates_and_values():
+    xb = _nonideal(1, sigma=0.0, on=0.05, off=0.10)
+    faults = np.concatenate([xb.fault_p, xb.fault_m])
+    g = np.concatenate([xb.gp_s, xb.gm_s])
+    n = faults.size
+    # every device of the driven word-line segments, empty cells included (16-cell tiles)
+    w = wraparound_weight_matrix(GRID, gaussian_kernel_3d(1.0, 1))
+    segments = {(i, j // 16) for i, j in zip(*w.nonzero())}
+    assert n == 2 * 16 * len(segments)
+    # binomial bounds: 5 standard deviations
+    for code, p in ((FAULT_STUCK_ON, 0.05), (FAULT_STUCK_OFF, 0.10)):
+        k = np.count_nonzero(faults == code)
+        assert abs(k - n * p) < 5 * np.sqrt(n * p * (1 - p))
+    assert np.all(g[faults == FAULT_STUCK_ON] == xb.g_max_s)
+    assert np.all(g[faults == FAULT_STUCK_OFF] == xb.g_min_s)
+
+
+def test_lognormal_variability_statistics():
+    xb = _nonideal(2, sigma=0.1, on=0.0, off=0.0)
+    # the kernel is positive, so every G- is nominally G_min: the median-preserving lognormal
+    # puts half of them below G_min, where the device's range clips them
+    ratio = xb.gm_s / xb.g_min_s
+    assert np.mean(ratio == 1.0) == pytest.approx(0.5, abs=0.03)  # median-preserving, clipped below
+    log_up = np.log(ratio[ratio > 1.0])
+    # a half-normal of s.d. 0.1 has mean 0.1*sqrt(2/pi)
+    assert log_up.mean() == pytest.approx(0.1 * np.sqrt(2 / np.pi), rel=0.05)
+
+
+def test_no_variability_no_faults_means_ideal_devices():
+    w = wraparound_weight_matrix(GRID, gaussian_kernel_3d(1.0, 1))
+    ideal = Crossbar.from_weights(w, CrossbarConfig(tile_rows=16, tile_cols=16, seed=3))
+    other_seed = Crossbar.from_weights(w, CrossbarConfig(tile_rows=16, tile_cols=16, seed=4))
+    np.testing.assert_array_equal(ideal.gdiff_s, other_seed.gdiff_s)
+    assert np.all(ideal.fault_p == FAULT_NONE) and np.all(ideal.fault_m == FAULT_NONE)
+    np.testing.assert_allclose(ideal.effective_weights().toarray(), w.toarray(), atol=1e-15)
+    # with variability the read departs from the convolution; the empty cells now count too
+    noisy = _nonideal(0, sigma=0.1, on=0.0, off=0.0)
+    s = np.zeros(w.shape[0], dtype=bool)
+    s[[0, 100, 200]] = True
+    assert not np.allclose(noisy.read_weighted(s), ideal.read_weighted(s), atol=1e-6)
+    assert noisy.counters().cell_reads.sum() == ideal.counters().cell_reads.sum()
+
+
+def test_tile_conductances_match_the_stored_devices():
+    rng = np.random.default_rng(9)
+    w = rng.normal(size=(20, 12)) * (rng.random((20, 12)) < 0.5)
+    xb = Crossbar.from_weights(w, CrossbarConfig(tile_rows=8, tile_cols=5))
+    dense_p = np.full(w.shape, xb.g_min_s)
+    dense_m = dense_p.copy()
+    for t, (tr, tc) in enumerate(xb.tiles.tolist()):
+        gp, gm = xb.tile_conductances(t)
+        dense_p[tr * 8:tr * 8 + gp.shape[0], tc * 5:tc * 5 + gp.shape[1]] = gp
+        dense_m[tr * 8:tr * 8 + gm.shape[0], tc * 5:tc * 5 + gm.shape[1]] = gm
+    np.testing.assert_allclose((dense_p - dense_m) / xb.gain_s_per_weight, w, atol=1e-13)
+    with pytest.raises(ParameterError):
+        xb.tile_conductances(xb.n_tiles)
+
+
+@pytest.mark.parametrize("bad, match", [
+    (np.array([[1.0, np.nan]]), "NaN"),
+    (np.ones(5), "2-D"),
+    (np.ones((0, 3)), "at least one row"),
+    ([["a"]], "numeric"),
+    (sp.csr_matrix(np.array([[np.inf, 0.0]])), "NaN or infinite"),
+])
+def test_bad_weights_are_one_line_errors(bad, match):
+    with pytest.raises(ParameterError, match=match) as exc:
+        Crossbar.from_weights(bad)
+    assert "\n" not in str(exc.value)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(tile_rows=0), "tile rows and cols must be >= 1"),
+    (dict(tile_cols=-3), "tile rows and cols must be >= 1"),
+    (dict(levels=1), "levels"),
+    (dict(sigma=-0.1), "sigma"),
+    (dict(stuck_on_rate=0.6, stuck_off_rate=0.6), "<= 1"),
+    (dict(tile_rows=2.5), "integer"),
+])
+def test_bad_config(kwargs, match):
+    with pytest.raises(ParameterError, match=match):
+        CrossbarConfig(**kwargs)
+
+
+def test_bad_spike_input():
+    xb = Crossbar.from_weights(np.eye(4))
+    with pytest.raises(StimulusError, match="out of range"):
+        xb.read_conductance(np.array([4]))
+    with pytest.raises(StimulusError, match="boolean mask"):
+        xb.read_conductance(np.ones(3, dtype=bool))
+    with pytest.raises(StimulusError, match="indices"):
+        xb.read_conductance(np.array([0.5]))
+    assert isinstance(StimulusError("x"), MemslamError)
+    np.testing.assert_array_equal(xb.read_weighted(np.array([], dtype=np.int64)), np.zeros(4))
+
+
+def test_kernel_must_fit_the_grid():
+    with pytest.raises(ParameterError, match="odd and fit"):
+        wraparound_weight_matrix((4, 4, 4), np.ones((5, 1, 1)))
+    with pytest.raises(ParameterError, match="odd and fit"):
+        wraparound_weight_matrix((4, 4, 4), np.ones((2, 1, 1)))
