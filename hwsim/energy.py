@@ -1,0 +1,393 @@
+"""Hardware profiles and the energy ledger: counted events times priced costs, plus analog terms.
+
+A run writes its counters (:class:`RunCounters`, JSON): per network the crossbar's event
+counts (:class:`hwsim.crossbar.TileCounters`) and the neuron population's analog energy
+terms (:class:`hwsim.neuron.StepEnergy`). A profile (TOML, ``hwsim/profiles/``) prices
+them; :func:`energy_report` turns both into an energy breakdown:
+
+    neurons         analog: source energy x (profile C / run C)     digital: neuron steps x E_update
+    synaptic_reads  memristive: V_read^2 t_pulse sum(G+ + G-) over cells read;  digital: events x E_synop
+    drivers         word-line segments driven x E_row
+    sensing         column integrations x P_sense x t_pulse
+    routing         spike deliveries to tiles x (E_spike + mean hops x E_hop)
+    static          (tiles x P_tile + neurons x P_neuron) x duration
+
+The C ratio is the scaling rule of ``memristive-scaled.toml``: same devices, voltages and
+currents, every time scaled with C, so every dynamic energy scales with C.
+
+References
+----------
+Davies et al. 2018 (Loihi, IEEE Micro 38(1), Table 1); Merolla et al. 2014 (TrueNorth,
+Science 345:668); Pirozzo et al. 2025, Section 3.2 (C, V_th, dt).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tomllib
+from dataclasses import asdict, dataclass, field, fields
+from importlib import resources
+from pathlib import Path
+from typing import Any, Mapping
+
+from .errors import MemslamError, ParameterError
+from .io import atomic_write_text
+
+__all__ = [
+    "Profile",
+    "NetworkCounters",
+    "RunCounters",
+    "EnergyReport",
+    "COMPONENTS",
+    "builtin_profiles",
+    "load_profile",
+    "network_counters",
+    "save_counters",
+    "load_counters",
+    "counters_from_dict",
+    "energy_report",
+]
+
+COMPONENTS = ("neurons", "synaptic_reads", "drivers", "sensing", "routing", "static")
+COUNTERS_FORMAT = "memslam-counters"
+COUNTERS_VERSION = 1
+
+
+# ---------------------------------------------------------------------------------------
+# Profiles
+# ---------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Profile:
+    """Prices of one hardware target (see the TOML files for each number's source)."""
+
+    name: str = "custom"
+    kind: str = "memristive"
+    description: str = ""
+    sources: tuple[str, ...] = ()
+    v_read_v: float = 0.0
+    t_pulse_s: float = 0.0
+    analog_neuron: bool = False
+    neuron_c_f: float = 0.0
+    neuron_step_j: float = 0.0
+    synaptic_event_j: float = 0.0
+    driver_row_activation_j: float = 0.0
+    sensing_power_w: float = 0.0
+    routing_delivery_j: float = 0.0
+    routing_hop_j: float = 0.0
+    routing_mean_hops: float = 0.0
+    static_tile_w: float = 0.0
+    static_neuron_w: float = 0.0
+
+    def __post_init__(self) -> None:
+        where = f"profile {self.name!r}"
+        for name in ("name", "kind", "description"):
+            if not isinstance(getattr(self, name), str):
+                raise ParameterError(f"{where}: {name} must be a string")
+        if self.kind not in ("memristive", "digital"):
+            raise ParameterError(f"{where}: kind must be 'memristive' or 'digital', got {self.kind!r}")
+        if isinstance(self.sources, str) or not all(isinstance(s, str) for s in self.sources):
+            raise ParameterError(f"{where}: sources must be a list of strings")
+        object.__setattr__(self, "sources", tuple(self.sources))
+        if not isinstance(self.analog_neuron, bool):
+            raise ParameterError(f"{where}: analog_neuron must be true or false")
+        for f in fields(self):
+            if f.type != "float":
+                continue
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ParameterError(f"{where}: {f.name} must be a finite number >= 0, got {v!r}")
+            object.__setattr__(self, f.name, float(v))
+        if self.analog_neuron and not self.neuron_c_f > 0:
+            raise ParameterError(f"{where}: analog_neuron needs neuron_c_f > 0")
+
+
+def _profile_files() -> dict[str, Any]:
+    folder = resources.files("hwsim") / "profiles"
+    return {p.name[:-5]: p for p in folder.iterdir() if p.name.endswith(".toml")}
+
+
+def builtin_profiles() -> list[str]:
+    """Names of the profiles shipped with memslam."""
+    return sorted(_profile_files())
+
+
+def _profile_from_mapping(data: Mapping[str, Any], source: str) -> Profile:
+    known = {f.name for f in fields(Profile)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ParameterError(f"{source}: unknown key {unknown[0]!r} for a profile (known: {', '.join(sorted(known))})")
+    try:
+        return Profile(**dict(data))
+    except ParameterError as exc:
+        raise ParameterError(f"{source}: {exc}") from None
+
+
+def load_profile(name: str) -> Profile:
+    """A shipped profile by name, or a profile TOML file by path (ending in .toml)."""
+    files = _profile_files()
+    if name in files:
+        try:
+            data = tomllib.loads(files[name].read_text(encoding="utf-8"))
+        except tomllib.TOMLDecodeError as exc:  # pragma: no cover - shipped files are tested
+            raise ParameterError(f"profile {name}: invalid TOML: {exc}") from None
+        return _profile_from_mapping(data, f"profile {name}")
+    if name.endswith(".toml"):
+        p = Path(name)
+        try:
+            data = tomllib.loads(p.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise ParameterError(f"{p}: profile file not found") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ParameterError(f"{p}: cannot read the profile: {exc}") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ParameterError(f"{p}: invalid TOML: {exc}") from None
+        return _profile_from_mapping(data, str(p))
+    raise ParameterError(f"unknown profile {name!r} (known: {', '.join(sorted(files))}; or a path to a .toml file)")
+
+
+# ---------------------------------------------------------------------------------------
+# Counters
+# ---------------------------------------------------------------------------------------
+
+_INT_COUNTS = ("n_tiles", "tile_rows", "tile_cols", "steps", "n_neurons", "row_activations",
+               "cell_reads", "column_integrations", "synaptic_events", "output_spikes")
+_FLOAT_COUNTS = ("read_conductance_s", "neuron_c_f", "neuron_source_j", "neuron_memristor_j",
+                 "neuron_reset_j")
+
+
+@dataclass(frozen=True)
+class NetworkCounters:
+    """Totals of one network (one crossbar and its neuron population) over a run."""
+
+    n_tiles: int = 0
+    tile_rows: int = 64
+    tile_cols: int = 64
+    steps: int = 0
+    n_neurons: int = 0
+    row_activations: int = 0
+    cell_reads: int = 0
+    column_integrations: int = 0
+    synaptic_events: int = 0
+    output_spikes: int = 0
+    read_conductance_s: float = 0.0
+    neuron_c_f: float = 0.0
+    neuron_source_j: float = 0.0
+    neuron_memristor_j: float = 0.0
+    neuron_reset_j: float = 0.0
+    per_tile: Mapping[str, Any] | None = field(default=None, compare=False)
+
+    def __post_init__(self) -> None:
+        for name in _INT_COUNTS:
+            v = getattr(self, name)
+            if isinstance(v, float) and v.is_integer():
+                v = int(v)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ParameterError(f"counter {name}: expected an integer >= 0, got {v!r}")
+            object.__setattr__(self, name, v)
+        for name in _FLOAT_COUNTS:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ParameterError(f"counter {name}: expected a finite number >= 0, got {v!r}")
+            object.__setattr__(self, name, float(v))
+
+    @property
+    def neuron_steps(self) -> int:
+        return self.n_neurons * self.steps
+
+
+@dataclass(frozen=True)
+class RunCounters:
+    """Counters of a run: its duration (s) and one :class:`NetworkCounters` per network."""
+
+    duration_s: float
+    networks: Mapping[str, NetworkCounters]
+
+    def __post_init__(self) -> None:
+        d = self.duration_s
+        if isinstance(d, bool) or not isinstance(d, (int, float)) or not math.isfinite(d) or d <= 0:
+            raise ParameterError(f"counters: duration_s must be a number > 0, got {d!r}")
+        object.__setattr__(self, "duration_s", float(d))
+        if not self.networks:
+            raise ParameterError("counters: no networks")
+
+    def total(self, name: str) -> float:
+        return sum(getattr(n, name) for n in self.networks.values())
+
+    def to_dict(self) -> dict[str, Any]:
+        nets = {}
+        for key, n in self.networks.items():
+            d = asdict(n)
+            if d["per_tile"] is None:
+                del d["per_tile"]
+            nets[key] = d
+        return {"format": COUNTERS_FORMAT, "version": COUNTERS_VERSION, "duration_s": self.duration_s,
+                "networks": nets}
+
+
+def network_counters(crossbar, population=None, per_tile: bool = False) -> NetworkCounters:
+    """Collect the counters of a :class:`~hwsim.crossbar.Crossbar` and its
+    :class:`~hwsim.neuron.MLIFPopulation` (analog terms since the population was built)."""
+    c = crossbar.counters()
+    t = c.totals()
+    kw: dict[str, Any] = {k: t[k] for k in ("n_tiles", "tile_rows", "tile_cols", "steps", "n_neurons",
+                                            "row_activations", "cell_reads", "column_integrations",
+                                            "synaptic_events", "output_spikes", "read_conductance_s")}
+    if population is not None:
+        e = population.energy_total
+        kw.update(neuron_c_f=population.neuron.c_f, neuron_source_j=e.source_j,
+                  neuron_memristor_j=e.memristor_j, neuron_reset_j=e.reset_j)
+    if per_tile:
+        d = c.to_dict()
+        kw["per_tile"] = dict(d["per_tile"], output_spikes_per_column_band=d["output_spikes_per_column_band"])
+    return NetworkCounters(**kw)
+
+
+def counters_from_dict(data: Any, source: str = "counters") -> RunCounters:
+    """Validate a parsed counters document (the JSON form of :meth:`RunCounters.to_dict`)."""
+    if not isinstance(data, dict):
+        raise ParameterError(f"{source}: expected a JSON object at the top level")
+    if data.get("format") != COUNTERS_FORMAT:
+        raise ParameterError(f"{source}: not a memslam counters file (\"format\" must be {COUNTERS_FORMAT!r})")
+    if data.get("version") != COUNTERS_VERSION:
+        raise ParameterError(f"{source}: unsupported counters version {data.get('version')!r} "
+                             f"(this memslam reads version {COUNTERS_VERSION})")
+    for key in ("duration_s", "networks"):
+        if key not in data:
+            raise ParameterError(f"{source}: missing key {key!r}")
+    if not isinstance(data["networks"], dict):
+        raise ParameterError(f"{source}: \"networks\" must be an object of network name -> counters")
+    known = {f.name for f in fields(NetworkCounters)}
+    nets = {}
+    for name, d in data["networks"].items():
+        if not isinstance(d, dict):
+            raise ParameterError(f"{source}: network {name!r}: expected an object of counters")
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ParameterError(f"{source}: network {name!r}: unknown counter {unknown[0]!r}")
+        try:
+            nets[str(name)] = NetworkCounters(**d)
+        except ParameterError as exc:
+            raise ParameterError(f"{source}: network {name!r}: {exc}") from None
+    try:
+        return RunCounters(duration_s=data["duration_s"], networks=nets)
+    except ParameterError as exc:
+        raise ParameterError(f"{source}: {exc}") from None
+
+
+def save_counters(path: str | os.PathLike, counters: RunCounters) -> Path:
+    """Write counters as JSON, atomically."""
+    return atomic_write_text(path, json.dumps(counters.to_dict(), indent=1) + "\n")
+
+
+def load_counters(path: str | os.PathLike) -> RunCounters:
+    """Read counters from JSON; a missing file, bad JSON or a bad field is a one-line error."""
+    p = Path(path)
+    if p.suffix.lower() == ".parquet":
+        raise MemslamError(f"{p}: Parquet counters are not supported yet (pyarrow is not a memslam "
+                           "dependency); write JSON with hwsim.energy.save_counters")
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise MemslamError(f"{p}: counters file not found") from None
+    except IsADirectoryError:
+        raise MemslamError(f"{p}: is a folder, not a counters file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise MemslamError(f"{p}: cannot read: {exc}") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise MemslamError(f"{p}: invalid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from None
+    return counters_from_dict(data, str(p))
+
+
+# ---------------------------------------------------------------------------------------
+# The ledger
+# ---------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class EnergyReport:
+    """Energy breakdown of one run under one profile (J, W)."""
+
+    profile: str
+    duration_s: float
+    components_j: Mapping[str, float]
+    spikes: int
+    synaptic_events: int
+
+    @property
+    def total_energy_j(self) -> float:
+        return float(sum(self.components_j.values()))
+
+    @property
+    def average_power_w(self) -> float:
+        return self.total_energy_j / self.duration_s
+
+    @property
+    def energy_per_second_j(self) -> float:
+        """Energy per second of run time (numerically the average power)."""
+        return self.total_energy_j / self.duration_s
+
+    @property
+    def energy_per_spike_j(self) -> float:
+        return self.total_energy_j / self.spikes if self.spikes else math.nan
+
+    @property
+    def energy_per_synaptic_event_j(self) -> float:
+        return self.total_energy_j / self.synaptic_events if self.synaptic_events else math.nan
+
+    @property
+    def synaptic_read_energy_per_event_j(self) -> float:
+        """The synaptic-read component alone per synaptic event (Loihi's 23.6 pJ compares to this)."""
+        return self.components_j["synaptic_reads"] / self.synaptic_events if self.synaptic_events else math.nan
+
+    def to_dict(self) -> dict[str, Any]:
+        nan_none = lambda x: None if isinstance(x, float) and math.isnan(x) else x  # noqa: E731
+        return {
+            "profile": self.profile, "duration_s": self.duration_s,
+            "total_energy_j": self.total_energy_j, "average_power_w": self.average_power_w,
+            "energy_per_second_j": self.energy_per_second_j,
+            "energy_per_spike_j": nan_none(self.energy_per_spike_j),
+            "energy_per_synaptic_event_j": nan_none(self.energy_per_synaptic_event_j),
+            "synaptic_read_energy_per_event_j": nan_none(self.synaptic_read_energy_per_event_j),
+            "spikes": self.spikes, "synaptic_events": self.synaptic_events,
+            "breakdown_j": dict(self.components_j),
+        }
+
+
+def network_energy(n: NetworkCounters, profile: Profile, duration_s: float) -> dict[str, float]:
+    """Energy of each component (J) for one network's counters under ``profile``."""
+    p = profile
+    if p.analog_neuron:
+        if n.neuron_c_f <= 0 and n.neuron_source_j > 0:
+            raise ParameterError("counters: neuron energies without neuron_c_f (the C of the run)")
+        scale = p.neuron_c_f / n.neuron_c_f if n.neuron_c_f > 0 else 0.0  # scaling rule (memristive-scaled.toml)
+        neurons = n.neuron_source_j * scale + n.neuron_steps * p.neuron_step_j
+    else:
+        neurons = n.neuron_steps * p.neuron_step_j
+    if p.kind == "memristive":
+        reads = p.v_read_v**2 * p.t_pulse_s * n.read_conductance_s  # E = V^2 G t over every cell read
+    else:
+        reads = 0.0
+    reads += n.synaptic_events * p.synaptic_event_j
+    return {
+        "neurons": neurons,
+        "synaptic_reads": reads,
+        "drivers": n.row_activations * p.driver_row_activation_j,
+        "sensing": n.column_integrations * p.sensing_power_w * p.t_pulse_s,
+        "routing": n.row_activations * (p.routing_delivery_j + p.routing_mean_hops * p.routing_hop_j),
+        "static": (n.n_tiles * p.static_tile_w + n.n_neurons * p.static_neuron_w) * duration_s,
+    }
+
+
+def energy_report(counters: RunCounters, profile: Profile) -> EnergyReport:
+    """The energy ledger of a run under a profile, summed over its networks."""
+    comp = dict.fromkeys(COMPONENTS, 0.0)
+    for n in counters.networks.values():
+        for k, v in network_energy(n, profile, counters.duration_s).items():
+            comp[k] += v
+    return EnergyReport(profile=profile.name, duration_s=counters.duration_s, components_j=comp,
+                        spikes=int(counters.total("output_spikes")),
+                        synaptic_events=int(counters.total("synaptic_events")))
