@@ -24,16 +24,6 @@ def _m_from_flux(phi, m0, k, r_on, r_off):
     return r_off if m > r_off else m
 
 
-@nb.njit(inline="always", **_OPTS)
-def _hit_time(v, vinf, tau, v_th, h):
-    if v >= v_th:
-        return 0.0
-    if vinf <= v_th:
-        return math.inf
-    t = tau * math.log((vinf - v) / (vinf - v_th))
-    return t if t <= h else math.inf
-
-
 @nb.njit(parallel=True, **_OPTS)
 def exact_step(v, phi, i_a, dt_s, c_f, v_th, v_reset, m0, k, r_on, r_off, count, first):
     """Exact step of every cell in place; returns (source_j, memristor_j, reset_j)."""
@@ -54,22 +44,20 @@ def exact_step(v, phi, i_a, dt_s, c_f, v_th, v_reset, m0, k, r_on, r_off, count,
         rst = 0.0
         while h_left > 0.0:
             m = _m_from_flux(pp, m0, k, r_on, r_off)
-            tau = m * c_f
-            vinf = ii * m
-            h = min(_hit_time(vv, vinf, tau, v_th, h_left), h_left)
-            a = vv - vinf
-            ome = -math.expm1(-h / tau)
-            flux = vinf * h + a * tau * ome
-            # corrector: M at the midpoint flux
+            # predictor (second order) of the flux, to take M at the segment's midpoint
+            flux = h_left * (vv + 0.5 * (ii * m - vv) * h_left / (m * c_f))
             m = _m_from_flux(pp + 0.5 * flux, m0, k, r_on, r_off)
             tau = m * c_f
             vinf = ii * m
-            t_hit = _hit_time(vv, vinf, tau, v_th, h_left)
-            spiked = t_hit < math.inf
-            h = t_hit if spiked else h_left
             a = vv - vinf
-            ome = -math.expm1(-h / tau)
+            ome = -math.expm1(-h_left / tau)
             v_end = vinf + a * (1.0 - ome)
+            spiked = v_end >= v_th or vv >= v_th
+            h = h_left
+            if spiked:
+                t_hit = 0.0 if vv >= v_th else tau * math.log((vinf - vv) / (vinf - v_th))
+                h = min(t_hit, h_left)
+                ome = -math.expm1(-h / tau)
             flux = vinf * h + a * tau * ome
             ome2 = ome * (2.0 - ome)
             mem += (vinf * vinf * h + 2.0 * vinf * a * tau * ome + 0.5 * a * a * tau * ome2) / m

@@ -16,7 +16,8 @@ Two integrators:
     accurate within a step: with M frozen over a segment the membrane relaxes
     exponentially towards I M with tau = M C, which is solved in closed form, as are the
     flux (integral of V) and the energies. M is taken at the segment's midpoint flux
-    (one predictor-corrector pass, second order in the drift of M), the threshold
+    (a second-order predictor places it; the error is second order in the drift of M,
+    which is 1e-5 of M per step with the paper's devices), the threshold
     crossing is located inside the step, the cell is reset there and integrated on to
     the end of the step (several spikes per step if the current is large).
 
@@ -105,14 +106,9 @@ def _segment(v, vinf, tau, m, h):
     return v_end, flux, diss
 
 
-def _hit_time(v, vinf, tau, v_th, h):
-    """Time of the upward crossing of V_th within ``h`` (inf if none)."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = tau * np.log((vinf - v) / (vinf - v_th))
-    crosses = (vinf > v_th) & (v < v_th)
-    t = np.where(crosses, t, np.inf)
-    t = np.where(v >= v_th, 0.0, t)  # already at threshold: reset at once
-    return np.where(t <= h, t, np.inf)
+def _predict_flux(v, vinf, tau, h):
+    """Second-order estimate of the flux over ``h``, used only to place M at the midpoint."""
+    return h * (v + 0.5 * (vinf - v) * h / tau)
 
 
 def _exact_step_numpy(v, phi, i_a, dt_s, npar: NeuronParams, mpar: MemristorParams,
@@ -127,18 +123,16 @@ def _exact_step_numpy(v, phi, i_a, dt_s, npar: NeuronParams, mpar: MemristorPara
     t_in = np.zeros(v.size)
     while idx.size:
         vv, pp, ii, hl = v[idx], phi[idx], i_a[idx], h_left[idx]
-        # predictor: M at the start of the segment
+        # predictor: M at the start; corrector: M at the midpoint flux of the segment
         m = m_from_flux(pp, mpar)
+        m = m_from_flux(pp + 0.5 * _predict_flux(vv, ii * m, m * c, hl), mpar)
         tau, vinf = m * c, ii * m
-        t_hit = _hit_time(vv, vinf, tau, v_th, hl)
-        h = np.minimum(t_hit, hl)
-        # corrector: M at the segment's midpoint flux
-        _, flux, _ = _segment(vv, vinf, tau, m, h)
-        m = m_from_flux(pp + 0.5 * flux, mpar)
-        tau, vinf = m * c, ii * m
-        t_hit = _hit_time(vv, vinf, tau, v_th, hl)
-        spiked = np.isfinite(t_hit)
-        h = np.where(spiked, t_hit, hl)
+        v_end, _, _ = _segment(vv, vinf, tau, m, hl)
+        # the relaxation is monotonic, so V_th is crossed within the segment iff v_end >= V_th
+        spiked = (v_end >= v_th) | (vv >= v_th)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_hit = np.where(vv >= v_th, 0.0, tau * np.log((vinf - vv) / (vinf - v_th)))
+        h = np.where(spiked, np.minimum(t_hit, hl), hl)
         v_end, flux, diss = _segment(vv, vinf, tau, m, h)
         v_end = np.where(spiked, np.maximum(vv, v_th), v_end)  # exactly at the crossing
         e_src += float(np.sum(ii * flux))

@@ -1,0 +1,121 @@
+"""The SPICE subcircuits and the ngspice runner."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+
+from hwsim import MemristorParams, NeuronParams, spice
+from hwsim.errors import ParameterError, SpiceError
+from hwsim.figures import FIG4_FREQUENCIES_HZ, lobe_area, sine_iv, spice_memristor_sine
+from hwsim.validate import random_stimulus, step_current
+
+pytestmark = pytest.mark.spice
+
+
+def test_fig2a_first_spike_spice():
+    tr = spice.simulate_neuron(step_current(), dt_s=1e-3)
+    # ERRATA.md: tau ln(V_inf/(V_inf - V_th)) = 25.8 ms, +- 0.1 ms
+    assert tr.spike_times_s[0] == pytest.approx(25.8e-3, abs=0.1e-3)
+    # the switch reopens after every reset: a 300 ms step gives a regular train
+    assert tr.n_spikes == 11
+    assert np.all(np.abs(np.diff(tr.spike_times_s) - 25.8e-3) < 0.3e-3)
+
+
+def test_reset_returns_to_zero_without_ringing():
+    deck = spice.neuron_deck(step_current(2.5e-6, 0.1), dt_s=1e-3)
+    vec = spice.run_deck(deck, ["mem", "v.x1.vrst#branch"])
+    v = vec["mem"]
+    closed = np.abs(vec["v.x1.vrst#branch"]) > 1e-5
+    assert closed.any()
+    # Gear integration of the 9 ns discharge: no undershoot below V_reset = 0 beyond 1 nV
+    assert v.min() > -1e-9
+    # right after each reset the membrane is within the release margin (1 uV) of 0 V
+    after = np.flatnonzero(closed[:-1] & ~closed[1:]) + 1
+    assert after.size >= 5
+    assert np.all(np.abs(v[after]) < 2e-6)
+
+
+def test_deck_is_self_contained_and_has_no_control_block():
+    deck = spice.neuron_deck(random_stimulus(0), dt_s=1e-3)
+    lines = [ln.strip().lower() for ln in deck.splitlines() if not ln.startswith("*")]
+    assert not any(ln.startswith((".control", ".include", ".lib", ".endc")) for ln in lines)
+    assert re.search(r"^\.subckt mlif_neuron", deck, re.M) and re.search(r"^\.subckt hp_memristor", deck, re.M)
+    assert deck.rstrip().endswith(".end")
+
+
+def test_run_deck_refuses_control_blocks():
+    with pytest.raises(SpiceError, match=r"\.control"):
+        spice.run_deck("t\nR1 a 0 1\n.control\nshell rm -rf /\n.endc\n.end\n")
+
+
+def test_non_convergence_is_one_line_error_and_runner_recovers():
+    bad = "t\nB1 0 a I = 1e-3*exp(100*V(a))\nC1 a 0 1p\n.tran 1u 1m 0 1u uic\n.end\n"
+    with pytest.raises(SpiceError, match="[Tt]imestep too small") as info:
+        spice.run_deck(bad)
+    assert "\n" not in str(info.value)
+    # the shared library is still usable afterwards
+    tr = spice.simulate_neuron(step_current(1.5e-6, 0.05), dt_s=1e-3)
+    assert tr.n_spikes == 1
+
+
+def test_refused_deck_names_the_problem():
+    with pytest.raises(SpiceError, match="unknown subckt"):
+        spice.run_deck("t\nX1 a 0 nosuchcell\n.tran 1u 1m\n.end\n")
+
+
+def test_current_above_switch_release_is_refused():
+    with pytest.raises(ParameterError, match="reset switch"):
+        spice.simulate_neuron(np.full(10, 1e-3), dt_s=1e-3)
+
+
+def test_euler_is_not_a_spice_method():
+    with pytest.raises(ParameterError, match="method"):
+        spice.simulate_neuron(np.full(10, 1e-6), dt_s=1e-3, method="euler")
+
+
+@pytest.mark.parametrize("name", ["a b", "x\nshell", "shell", ".control", "", "1abc", "a.b"])
+def test_check_name_refuses_unsafe_text(name):
+    with pytest.raises(ParameterError):
+        spice.check_name(name)
+
+
+def test_fmt_refuses_non_finite():
+    with pytest.raises(ParameterError):
+        spice.fmt(float("nan"))
+    assert float(spice.fmt(1.2345678901234567e-7)) == 1.2345678901234567e-7
+
+
+def test_missing_library_is_a_clear_error(monkeypatch):
+    monkeypatch.setenv("MEMSLAM_LIBNGSPICE", "/nonexistent/libngspice.so.0")
+    with pytest.raises(SpiceError, match="MEMSLAM_LIBNGSPICE=/nonexistent/libngspice.so.0: no such file"):
+        spice.find_libngspice()
+
+
+def test_memristor_sine_pinched_loop_area_falls_with_frequency():
+    areas_spice, areas_beh = [], []
+    for f in FIG4_FREQUENCIES_HZ:
+        t, v, i, m = spice_memristor_sine(f)
+        tb, vb, ib, mb = sine_iv(f)
+        # pinched: at each zero of the voltage the current is zero too
+        zeros = np.flatnonzero(np.sign(v[:-1]) * np.sign(v[1:]) < 0)
+        assert zeros.size >= 3
+        assert np.max(np.abs(i[zeros])) < np.max(np.abs(v[zeros])) / 100.0 + 1e-12
+        # SPICE memristance equals the flux-controlled model (eq. 11) along the drive
+        assert np.max(np.abs(np.interp(tb, t, m) / mb - 1)) < 1e-4
+        areas_spice.append(lobe_area(v, i))
+        areas_beh.append(lobe_area(vb, ib))
+    assert all(a > 0 for a in areas_spice)
+    assert all(a > b for a, b in zip(areas_spice, areas_spice[1:]))
+    assert all(a > b for a, b in zip(areas_beh, areas_beh[1:]))
+    assert np.allclose(areas_spice, areas_beh, rtol=2e-2)
+
+
+def test_custom_parameters_reach_the_deck():
+    n, m = NeuronParams(c_f=4.5e-7, v_th_v=0.03), MemristorParams(m0_ohm=10e3)
+    tr = spice.simulate_neuron(np.full(100, 4e-6), dt_s=1e-3, neuron=n, memristor=m)
+    tau = 10e3 * 4.5e-7
+    first = tau * np.log(0.04 / (0.04 - 0.03))
+    assert tr.spike_times_s[0] == pytest.approx(first, abs=0.05e-3)
