@@ -2,6 +2,8 @@
 
     hwsim validate [--quick]        SPICE vs behavioural neuron, one row per case
     hwsim figures [--out DIR]       the paper's device figures (Fig. 2a, 2b, 4)
+    hwsim report --counters FILE    energy and power of a run, per hardware profile
+    hwsim profiles                  the hardware profiles and their sources
 
 Errors a user can cause print one line (``hwsim: error: ...``) and exit with status 2;
 a failed validation exits with status 1.
@@ -64,6 +66,26 @@ def cmd_figures(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_report(args: argparse.Namespace) -> int:
+    from .energy import load_counters
+    from .report import build_reports, format_reports, plot_reports
+
+    counters = load_counters(args.counters)
+    reports = build_reports(counters, args.profile)
+    text = format_reports(reports, args.format, counters_name=str(args.counters), counters=counters)
+    if args.plot is not None:  # before printing: a failed plot leaves no partial output
+        plot_reports(reports, args.plot)
+    sys.stdout.write(text)
+    return 0
+
+
+def cmd_profiles(args: argparse.Namespace) -> int:
+    from .report import format_profiles
+
+    sys.stdout.write(format_profiles())
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hwsim", description="memslam device and circuit layer")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -77,6 +99,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("reports/figures"), help="output folder")
     p.add_argument("--params", type=Path, help="TOML with [neuron] and [memristor] tables")
     p.set_defaults(func=cmd_figures)
+
+    p = sub.add_parser("report", help="energy and power breakdown of a run's counters, per hardware profile")
+    p.add_argument("--counters", type=Path, required=True, help="counters JSON written by a run")
+    p.add_argument("--profile", action="append", metavar="NAME",
+                   help="profile name or .toml path; repeat for side by side (default: all shipped)")
+    p.add_argument("--format", choices=("table", "csv", "json", "markdown"), default="table")
+    p.add_argument("--plot", type=Path, metavar="FILE.png", help="also draw the breakdown as a PNG")
+    p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("profiles", help="list the hardware profiles and their sources")
+    p.set_defaults(func=cmd_profiles)
     return parser
 
 

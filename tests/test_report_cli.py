@@ -1,0 +1,175 @@
+"""`hwsim report` and `hwsim profiles`: output of every format, and one-line errors.
+
+The commands run in-process through :func:`hwsim.cli.main`; their numbers are compared
+with :func:`hwsim.energy.energy_report` on the same counters (the CLI must not compute
+anything of its own).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+
+import numpy as np
+import pytest
+
+from hwsim.cli import build_parser, main
+from hwsim.crossbar import Crossbar, CrossbarConfig, gaussian_kernel_3d, wraparound_weight_matrix
+from hwsim.energy import (COMPONENTS, RunCounters, builtin_profiles, energy_report, load_counters,
+                          load_profile, network_counters, save_counters)
+from hwsim.neuron import MLIFPopulation
+
+PROFILES = ("memristive-paper", "memristive-scaled", "digital-loihi")
+
+
+@pytest.fixture(scope="module")
+def counters_file(tmp_path_factory):
+    grid = (6, 6, 8)
+    w = wraparound_weight_matrix(grid, gaussian_kernel_3d(1.0, 1))
+    xb = Crossbar.from_weights(w, CrossbarConfig(tile_rows=16, tile_cols=16))
+    pop = MLIFPopulation(grid, backend="numpy")
+    spikes = np.random.default_rng(1).random(w.shape[0]) < 0.1
+    for _ in range(50):
+        spikes = pop.step((50e-6 * xb.read_weighted(spikes) + 2e-6).reshape(grid)).ravel()
+        xb.count_output_spikes(spikes)
+    path = tmp_path_factory.mktemp("run") / "counters.json"
+    save_counters(path, RunCounters(duration_s=pop.t_s, networks={"position": network_counters(xb, pop)}))
+    return path
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def assert_one_line_error(code, out, err, *words):
+    assert code == 2
+    assert out == ""  # no partial output
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("hwsim: error: ") and "Traceback" not in err
+    for w in words:
+        assert w in lines[0], lines[0]
+
+
+def _args(counters_file, *extra):
+    out = ["report", "--counters", str(counters_file)]
+    for p in PROFILES:
+        out += ["--profile", p]
+    return out + list(extra)
+
+
+def test_json_has_per_profile_totals_power_duration_and_breakdown(capsys, counters_file):
+    code, out, err = run(capsys, *_args(counters_file, "--format", "json"))
+    assert code == 0, err
+    doc = json.loads(out)
+    assert list(doc["profiles"]) == list(PROFILES)
+    counters = load_counters(counters_file)
+    assert doc["spikes"] > 0
+    for name in PROFILES:
+        d = doc["profiles"][name]
+        ref = energy_report(counters, load_profile(name))
+        assert d["duration_s"] == pytest.approx(0.05)
+        assert d["total_energy_j"] == pytest.approx(ref.total_energy_j, rel=1e-12)
+        assert d["average_power_w"] == pytest.approx(ref.total_energy_j / 0.05, rel=1e-12)
+        assert set(d["breakdown_j"]) == set(COMPONENTS)
+        assert sum(d["breakdown_j"].values()) == pytest.approx(d["total_energy_j"], rel=1e-12)
+        assert d["energy_per_spike_j"] == pytest.approx(ref.total_energy_j / doc["spikes"], rel=1e-12)
+    # the profiles disagree: the report is not the same numbers under three names
+    totals = [doc["profiles"][n]["total_energy_j"] for n in PROFILES]
+    assert len(set(totals)) == 3
+
+
+def test_csv_is_side_by_side_and_matches_json(capsys, counters_file):
+    code, out, _ = run(capsys, *_args(counters_file, "--format", "csv"))
+    assert code == 0
+    rows = list(csv.reader(io.StringIO(out)))
+    assert rows[0] == ["quantity", "unit", *PROFILES]
+    by_q = {r[0]: r for r in rows[1:]}
+    _, js, _ = run(capsys, *_args(counters_file, "--format", "json"))
+    doc = json.loads(js)
+    for k, name in enumerate(PROFILES):
+        assert float(by_q["total_energy"][2 + k]) == doc["profiles"][name]["total_energy_j"]
+        assert float(by_q["average_power"][2 + k]) == doc["profiles"][name]["average_power_w"]
+        for c in COMPONENTS:
+            assert float(by_q[c][2 + k]) == doc["profiles"][name]["breakdown_j"][c]
+
+
+def test_table_and_markdown(capsys, counters_file):
+    code, out, _ = run(capsys, *_args(counters_file))
+    assert code == 0
+    header = [ln for ln in out.splitlines() if ln.strip().startswith(PROFILES[0])]
+    assert header and all(p in header[0] for p in PROFILES)
+    for label in ("neurons [J]", "synaptic reads [J]", "drivers [J]", "sensing [J]", "routing [J]",
+                  "static [J]", "total energy [J]", "average power [W]", "23.6 pJ", "26 pJ"):
+        assert label in out
+    code, md, _ = run(capsys, *_args(counters_file, "--format", "markdown"))
+    table = [ln for ln in md.splitlines() if ln.startswith("|")]
+    assert table[0] == "| quantity | " + " | ".join(PROFILES) + " |"
+    assert len(table) == 2 + len(COMPONENTS) + 5
+    assert all(ln.count("|") == len(PROFILES) + 2 for ln in table)
+
+
+def test_default_profiles_are_all_shipped_and_duplicates_collapse(capsys, counters_file):
+    code, out, _ = run(capsys, "report", "--counters", str(counters_file), "--format", "json")
+    assert list(json.loads(out)["profiles"]) == builtin_profiles()
+    code, out, _ = run(capsys, "report", "--counters", str(counters_file), "--format", "json",
+                       "--profile", "digital-loihi", "--profile", "digital-loihi")
+    assert list(json.loads(out)["profiles"]) == ["digital-loihi"]
+
+
+def test_own_profile_file(capsys, counters_file, tmp_path):
+    f = tmp_path / "flat.toml"
+    f.write_text('name = "flat"\nkind = "digital"\nsynaptic_event_j = 1e-12\n')
+    code, out, _ = run(capsys, "report", "--counters", str(counters_file), "--profile", str(f),
+                       "--format", "json")
+    d = json.loads(out)
+    assert d["profiles"]["flat"]["total_energy_j"] == pytest.approx(d["synaptic_events"] * 1e-12, rel=1e-12)
+
+
+def test_plot_is_a_png(capsys, counters_file, tmp_path):
+    png = tmp_path / "energy.png"
+    code, out, _ = run(capsys, *_args(counters_file, "--plot", str(png)))
+    assert code == 0 and out
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["energy.png"]  # no temporary left behind
+
+
+def test_profiles_lists_names_and_sources(capsys):
+    code, out, _ = run(capsys, "profiles")
+    assert code == 0
+    for name in PROFILES:
+        assert name in out
+    assert "Davies et al. 2018" in out and "Merolla et al. 2014" in out and "Pirozzo et al. 2025" in out
+
+
+def test_existing_subcommands_are_kept():
+    names = build_parser()._subparsers._group_actions[0].choices
+    assert {"validate", "figures", "report", "profiles"} <= set(names)
+
+
+def test_missing_counters_file(capsys, tmp_path):
+    assert_one_line_error(*run(capsys, "report", "--counters", str(tmp_path / "nope.json")),
+                          "nope.json", "not found")
+
+
+def test_bad_json(capsys, tmp_path):
+    f = tmp_path / "bad.json"
+    f.write_text("{not json")
+    assert_one_line_error(*run(capsys, "report", "--counters", str(f)), "bad.json", "invalid JSON")
+    f.write_text(json.dumps({"format": "memslam-counters", "version": 1, "duration_s": 1,
+                             "networks": {"a": {"steps": "ten"}}}))
+    assert_one_line_error(*run(capsys, "report", "--counters", str(f)), "steps")
+
+
+def test_unknown_profile(capsys, counters_file):
+    assert_one_line_error(*run(capsys, "report", "--counters", str(counters_file), "--profile", "loihi3"),
+                          "unknown profile 'loihi3'", "digital-loihi")
+
+
+def test_bad_plot_target_leaves_no_output(capsys, counters_file, tmp_path):
+    assert_one_line_error(*run(capsys, *_args(counters_file, "--plot", str(tmp_path / "x.jpg"))), "PNG")
+    assert_one_line_error(*run(capsys, *_args(counters_file, "--plot", str(tmp_path / "no" / "x.png"))),
+                          "does not exist")
+    assert not (tmp_path / "x.jpg").exists()
