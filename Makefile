@@ -6,8 +6,6 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.memslam-installed
-# Debian packages the project needs, and a file each one installs.
-APT_PKGS := ngspice libngspice0
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
 .PHONY: demo test test-quick system venv figures report bench clean
@@ -16,6 +14,7 @@ system:
 	@missing=""; \
 	command -v ngspice >/dev/null 2>&1 || missing="$$missing ngspice"; \
 	{ ldconfig -p 2>/dev/null | grep -q 'libngspice\.so\.0' || ls /usr/lib/*/libngspice.so.0 >/dev/null 2>&1; } || missing="$$missing libngspice0"; \
+	command -v $(PYTHON) >/dev/null 2>&1 || missing="$$missing python3"; \
 	$(PYTHON) -c 'import venv, ensurepip' >/dev/null 2>&1 || missing="$$missing python3-venv"; \
 	if [ -n "$$missing" ]; then \
 	  echo "installing system packages:$$missing"; \

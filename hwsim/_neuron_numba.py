@@ -85,31 +85,58 @@ def exact_step(v, phi, i_a, dt_s, c_f, v_th, v_reset, m0, k, r_on, r_off, count,
     return e_src, e_mem, e_rst
 
 
-@nb.njit(parallel=True, **_OPTS)
-def euler_step(v, phi, i_a, dt_s, c_f, v_th, v_reset, m0, k, r_on, r_off, count, first):
-    """Forward-Euler step, eq. (2), in place; returns (source_j, memristor_j, reset_j)."""
-    n = v.size
+# Euler is the fast path: the loop body is written so that LLVM vectorises it (selects
+# instead of branches, one division, reductions that may be reassociated), and cells are
+# cut into blocks, one prange iteration each, so that each thread runs a plain SIMD loop.
+_FAST = dict(nogil=True, cache=True, fastmath={"reassoc", "contract"})
+_BLOCK = 4096
+
+
+@nb.njit(inline="always", **_FAST)
+def _euler_block(v, phi, i_a, dt_s, c_f, v_th, v_reset, m0, k, r_on, r_off, count, lo, hi):
     e_src = 0.0
     e_mem = 0.0
     e_rst = 0.0
-    for j in nb.prange(n):
+    a = dt_s / c_f
+    lo2 = r_on * r_on
+    m02 = m0 * m0
+    k2 = 2.0 * k
+    vr2 = v_reset * v_reset
+    for j in range(lo, hi):
         vv = v[j]
-        m = _m_from_flux(phi[j], m0, k, r_on, r_off)
+        m = min(math.sqrt(max(k2 * phi[j] + m02, lo2)), r_off)  # eq. (11)
+        g = 1.0 / m
         ii = i_a[j]
-        v_new = dt_s / (m * c_f) * (-vv + ii * m) + vv  # eq. (2)
-        e_src += ii * vv * dt_s
-        e_mem += vv * vv / m * dt_s
-        phi[j] += vv * dt_s
-        if v_new >= v_th:
-            e_rst += 0.5 * c_f * (v_new * v_new - v_reset * v_reset)
-            v[j] = v_reset
-            count[j] = 1
-            first[j] = dt_s
-        else:
-            v[j] = v_new
-            count[j] = 0
-            first[j] = math.nan
-    return e_src, e_mem, e_rst
+        v_new = vv + a * (ii - vv * g)  # eq. (2): V + dt/(M C) (-V + I M)
+        e_src += ii * vv
+        e_mem += vv * vv * g
+        phi[j] = phi[j] + vv * dt_s
+        s = v_new >= v_th
+        sf = 1.0 if s else 0.0
+        e_rst += sf * (v_new * v_new - vr2)
+        v[j] = v_reset if s else v_new
+        count[j] = np.int32(1) if s else np.int32(0)
+    return e_src * dt_s, e_mem * dt_s, 0.5 * c_f * e_rst
+
+
+@nb.njit(parallel=True, **_FAST)
+def euler_step(v, phi, i_a, dt_s, c_f, v_th, v_reset, m0, k, r_on, r_off, count, first):
+    """Forward-Euler step, eq. (2), in place; returns (source_j, memristor_j, reset_j).
+
+    ``first`` is not written: for Euler a spike's offset is always dt (the caller derives
+    it from ``count``).
+    """
+    n = v.size
+    n_blocks = (n + _BLOCK - 1) // _BLOCK
+    acc = np.zeros((n_blocks, 3))
+    for b in nb.prange(n_blocks):
+        lo = b * _BLOCK
+        hi = min(n, lo + _BLOCK)
+        e = _euler_block(v, phi, i_a, dt_s, c_f, v_th, v_reset, m0, k, r_on, r_off, count, lo, hi)
+        acc[b, 0] = e[0]
+        acc[b, 1] = e[1]
+        acc[b, 2] = e[2]
+    return acc[:, 0].sum(), acc[:, 1].sum(), acc[:, 2].sum()
 
 
 def warm_up() -> None:

@@ -267,6 +267,8 @@ class MLIFPopulation:
 
     @property
     def spike_offset_s(self) -> NDArray[np.float64]:
+        if self.method == "euler":  # spikes are reported at the end of the step
+            return np.where(self._count > 0, self.neuron.dt_s, np.nan).reshape(self.shape)
         return self._first.reshape(self.shape)
 
     def _current(self, current_a: ArrayLike) -> NDArray[np.float64]:
