@@ -202,9 +202,23 @@ class World:
     _prims: dict = field(repr=False, compare=False, default_factory=dict)
 
     def primitives(self) -> dict[str, _Prims]:
+        """The landmarks as analytic primitives, by kind (computed once)."""
         if not self._prims:
-            self._prims.update(_primitives(self.landmarks))
-        return self._prims
+            prims = _primitives(self.landmarks)
+            self._prims.update(prims)
+        return {k: self._prims[k] for k in ("box", "cylinder", "sphere")}
+
+    def _bounds(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, slice]]:
+        """AABB corners (K, 8, 3), centres (K, 3), radii (K,) of all primitives, and their kinds."""
+        if "_bounds" not in self._prims:
+            prims = self.primitives()
+            lo = np.concatenate([p.lo for p in prims.values()]).reshape(-1, 3)
+            hi = np.concatenate([p.hi for p in prims.values()]).reshape(-1, 3)
+            corners = np.stack([np.where(np.array([i & 1, i & 2, i & 4], bool), hi, lo) for i in range(8)], axis=1)
+            sizes = np.cumsum([0] + [p.lo.shape[0] for p in prims.values()])
+            slices = {k: slice(int(a), int(b)) for k, a, b in zip(prims, sizes[:-1], sizes[1:])}
+            self._prims["_bounds"] = (corners, lo, hi, slices)
+        return self._prims["_bounds"]
 
 
 def _periodic_texture(rng: np.random.Generator, n: int, texel_m: float, scales_m: tuple[float, ...],
@@ -380,48 +394,67 @@ def _rays_body(camera: CameraParams) -> np.ndarray:
 
 # --------------------------------------------------------------------------------------
 # rendering
+#
+# Large products are written out element-wise: numpy's matmul goes to a multi-threaded
+# BLAS, which is no faster for 3x3 rotations and stalls badly on a loaded machine.
+
+def _yawed(v: np.ndarray, yaw: float) -> np.ndarray:
+    """Rotate vectors (n, 3) about +z by ``yaw`` (same dtype)."""
+    c, s = v.dtype.type(math.cos(yaw)), v.dtype.type(math.sin(yaw))
+    out = np.empty_like(v)
+    out[:, 0] = c * v[:, 0] - s * v[:, 1]
+    out[:, 1] = s * v[:, 0] + c * v[:, 1]
+    out[:, 2] = v[:, 2]
+    return out
+
+
+def _apply(v: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """m @ v for every vector on the last axis of ``v`` (..., 3)."""
+    return v[..., 0:1] * m[:, 0] + v[..., 1:2] * m[:, 1] + v[..., 2:3] * m[:, 2]
+
 
 _EDGES = np.array([(i, i | bit) for i in range(8) for bit in (1, 2, 4) if not i & bit])  # 12 box edges
 
 
-def _rects(prims: _Prims, camera: CameraParams, r_wc: np.ndarray, origin: np.ndarray,
+def _rects(world: World, camera: CameraParams, r_wc: np.ndarray, origin: np.ndarray,
            max_range_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """Pixel rectangles [u0, u1) x [v0, v1) that bound each primitive; and which to draw.
+    """Pixel rectangles [u0, u1) x [v0, v1) bounding every primitive of ``world``; which to draw.
 
     The bound is exact for the AABB clipped by the near plane: the hull of the projected
     corners in front of it and of the points where the box edges cross it.
     """
+    corners, lo, hi, _ = world._bounds()
     w, h = camera.width_px, camera.height_px
-    k = prims.lo.shape[0]
+    k = lo.shape[0]
     rect = np.zeros((k, 4), np.int64)
     draw = np.zeros(k, bool)
     if k == 0:
         return rect, draw
     # coarse cull: bounding sphere against the range and the cone around the optical axis
-    centre = 0.5 * (prims.lo + prims.hi)
-    radius = 0.5 * np.linalg.norm(prims.hi - prims.lo, axis=1)
+    centre = 0.5 * (lo + hi)
+    radius = 0.5 * np.linalg.norm(hi - lo, axis=1)
     rel = centre - origin
-    dist = np.linalg.norm(rel, axis=1)
+    dist = np.sqrt(np.einsum("ij,ij->i", rel, rel))
     half_fov = math.atan(math.hypot(w / 2.0, h / 2.0) / camera.focal_px)
     with np.errstate(divide="ignore", invalid="ignore"):
-        ang = np.arccos(np.clip(rel @ r_wc[:, 2] / dist, -1.0, 1.0))
-        spread = np.arcsin(np.clip(radius / dist, 0.0, 1.0))
-    near = (dist <= radius) | ((ang <= half_fov + spread) & (dist - radius < max_range_m))
+        cos_ang = (rel * r_wc[:, 2]).sum(axis=1) / dist
+        # inside the cone widened by the sphere's angular radius (cos is decreasing)
+        spread = np.arcsin(np.minimum(radius / dist, 1.0))
+    near = (dist <= radius) | ((cos_ang >= np.cos(np.minimum(half_fov + spread, math.pi)))
+                               & (dist - radius < max_range_m))
     sel = np.flatnonzero(near)
     if sel.size == 0:
         return rect, draw
-    r_sel, d_sel = _rects_exact(prims.lo[sel], prims.hi[sel], camera, r_wc, origin, max_range_m)
+    r_sel, d_sel = _rects_exact(corners[sel], lo[sel], hi[sel], camera, r_wc, origin, max_range_m)
     rect[sel], draw[sel] = r_sel, d_sel
     return rect, draw
 
 
-def _rects_exact(lo: np.ndarray, hi: np.ndarray, camera: CameraParams, r_wc: np.ndarray,
-                 origin: np.ndarray, max_range_m: float) -> tuple[np.ndarray, np.ndarray]:
+def _rects_exact(corners: np.ndarray, lo: np.ndarray, hi: np.ndarray, camera: CameraParams,
+                 r_wc: np.ndarray, origin: np.ndarray, max_range_m: float) -> tuple[np.ndarray, np.ndarray]:
     w, h = camera.width_px, camera.height_px
     k = lo.shape[0]
-    corners = np.stack([np.where(np.array([i & 1, i & 2, i & 4], bool), hi, lo)
-                        for i in range(8)], axis=1)                      # (k, 8, 3)
-    pc = (corners - origin) @ r_wc                                       # optical frame
+    pc = _apply(corners - origin, r_wc.T)                                # optical frame
     pa, pb = pc[:, _EDGES[:, 0]], pc[:, _EDGES[:, 1]]                     # (k, 12, 3)
     za, zb = pa[..., 2], pb[..., 2]
     crosses = (za - _NEAR_M) * (zb - _NEAR_M) < 0
@@ -515,7 +548,8 @@ def _hit_spheres(p: _Prims, k, d, o):
     ok = (disc >= 0) & (t > 0)
     t = np.where(ok, t, np.inf)
     with np.errstate(invalid="ignore", over="ignore"):
-        lam = ((oc + t[:, None] * d) / r[:, None]) @ _SUN
+        lam = ((oc + t[:, None] * d) / r[:, None]) * _SUN
+        lam = lam.sum(axis=1)
     return t, lam
 
 
@@ -531,7 +565,7 @@ def render(world: World, camera: CameraParams, position_xyz_m, yaw_rad: float) -
     w, h = camera.width_px, camera.height_px
     yaw = float(yaw_rad)
     r_yaw = _rot_z(yaw)
-    dirs = _rays_body(camera) @ r_yaw.T.astype(np.float32)   # (P, 3) unit rays, world frame
+    dirs = _yawed(_rays_body(camera), yaw)   # (P, 3) unit rays, world frame
     o = camera_origin(camera, position_xyz_m, yaw)
     vis = world.params.visibility_m
     haze = np.float32(0.78)
@@ -556,8 +590,10 @@ def render(world: World, camera: CameraParams, position_xyz_m, yaw_rad: float) -
     # landmarks: one vectorised pass per primitive kind over the pixels of its rectangles
     r_wc = r_yaw @ _body_from_optical(camera)
     max_range = 2.5 * vis
+    rect_all, draw_all = _rects(world, camera, r_wc, o, max_range)
+    slices = world._bounds()[3]
     for kind, prims in world.primitives().items():
-        rect, draw = _rects(prims, camera, r_wc, o, max_range)
+        rect, draw = rect_all[slices[kind]], draw_all[slices[kind]]
         if not draw.any():
             continue
         idx = np.flatnonzero(draw)
