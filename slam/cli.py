@@ -3,14 +3,87 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
+from pathlib import Path
+
+import numpy as np
 
 from hwsim.errors import MemslamError
 
 
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    """``slam simulate``: fly a trajectory, write a dataset folder and/or a figure."""
+    from .datasets import SimulationConfig, load_config, plot_trajectory, save_dataset, simulate
+    from .errors import InputError
+    from .trajectories import load_trajectory
+
+    if args.out is None and args.plot is None:
+        raise InputError("nothing to do: give --out DIR (a dataset folder) and/or --plot [PNG]")
+    if args.seed < 0:
+        raise InputError(f"--seed must be >= 0, got {args.seed}")
+    out = Path(args.out) if args.out is not None else None
+    if out is not None and out.is_dir() and any(out.iterdir()) and not args.force:
+        raise InputError(f"{out}: folder exists and is not empty (use --force to replace it)")
+    if out is not None and not (out.parent if str(out.parent) else Path(".")).is_dir():
+        raise InputError(f"{out}: folder {out.parent} does not exist")
+    config = load_config(args.config) if args.config is not None else SimulationConfig()
+    progress = not args.no_progress
+
+    if out is not None:
+        ds = simulate(args.trajectory, args.seed, config, progress=progress)
+        save_dataset(ds, out, overwrite=args.force, progress=progress)
+        name, t, pos, yaw = ds.name, ds.ground_truth.t_s, ds.ground_truth.position_xyz_m, ds.ground_truth.yaw_rad
+        counts = (f"{len(ds)} frames {ds.frames.shape[2]}x{ds.frames.shape[1]}"
+                  f"{' + down camera' if ds.down_frames is not None else ''}, {ds.imu.t_s.size} IMU, "
+                  f"{ds.gps.t_s.size} GPS, {t.size} ground-truth poses")
+    else:
+        traj = load_trajectory(args.trajectory, config.flight)
+        st = traj.resample(config.ground_truth_rate_hz)
+        name, t, pos, yaw = traj.name, st.t_s, st.position_xyz_m, st.yaw_rad
+        counts = f"{t.size} ground-truth poses"
+    dt = np.diff(t)
+    speed = np.linalg.norm(np.diff(pos, axis=0), axis=1) / dt
+    yaw_rate = np.abs(np.diff(np.unwrap(yaw))) / dt
+    print(f"{name}: {t[-1] - t[0]:.1f} s, {counts}")
+    print(f"  path {np.sum(speed * dt):.1f} m, max speed {speed.max():.2f} m/s, "
+          f"max yaw rate {math.degrees(yaw_rate.max()):.1f} deg/s, "
+          f"end {np.linalg.norm(pos[-1] - pos[0]):.2f} m from launch, max altitude {pos[:, 2].max():.1f} m")
+    if out is not None:
+        print(f"wrote {out}")
+    if args.plot is not None:
+        plot_path = Path(args.plot) if args.plot else (out / "trajectory.png" if out is not None
+                                                       else Path(f"{name}_trajectory.png"))
+        plot_trajectory(plot_path, pos, title=f"{name} (seed {args.seed})" if out is not None else name)
+        print(f"wrote {plot_path}")
+    return 0
+
+
+def _add_simulate(subparsers) -> None:
+    p = subparsers.add_parser(
+        "simulate", help="fly a trajectory in the simulated world; write a dataset folder",
+        description="Fly one of the paper's trajectories (T1..T6) or a replayed TUM/EuRoC ground "
+                    "truth in the procedural world, with Hector-quadrotor sensor noise, and write "
+                    "a dataset folder (PNG frames, CSV sensors, TUM ground truth).")
+    p.add_argument("--trajectory", "-t", required=True, metavar="NAME|FILE",
+                   help="T1..T6, or a TUM (.txt/.tum) or EuRoC ground-truth (.csv) file")
+    p.add_argument("--seed", type=int, default=0, help="random seed (world jitter, sensor noise); default 0")
+    p.add_argument("--out", "-o", metavar="DIR", help="dataset folder to write")
+    p.add_argument("--config", "-c", metavar="TOML",
+                   help="config: [world] [camera] [down_camera] [flight] [imu] [gps] tables "
+                        "(a dataset.toml works too)")
+    p.add_argument("--plot", nargs="?", const="", default=None, metavar="PNG",
+                   help="also write a figure of the trajectory (3-D, x-y, x-z); "
+                        "default DIR/trajectory.png, or NAME_trajectory.png without --out")
+    p.add_argument("--force", action="store_true", help="replace an existing dataset folder")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.set_defaults(func=_cmd_simulate)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="slam", description="memslam: simulated flights and Rat-SLAM")
-    parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    _add_simulate(sub)
     return parser
 
 

@@ -381,6 +381,13 @@ def save_dataset(dataset: Dataset, out_dir: str | os.PathLike, overwrite: bool =
                  progress: bool = False) -> Path:
     """Write ``dataset`` as a folder (layout in the module docstring), atomically."""
     out = Path(out_dir)
+    try:
+        return _save_dataset(dataset, out, overwrite, progress)
+    except OSError as exc:
+        raise InputError(f"{exc.filename or out}: cannot write: {exc.strerror or exc}") from None
+
+
+def _save_dataset(dataset: Dataset, out: Path, overwrite: bool, progress: bool) -> Path:
     with _atomic_dir(out, overwrite) as tmp:
         (tmp / "front").mkdir()
         names = [[f"front/{i:06d}.png"] for i in range(len(dataset))]
