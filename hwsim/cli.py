@@ -4,6 +4,7 @@
     hwsim figures [--out DIR]       the paper's device figures (Fig. 2a, 2b, 4)
     hwsim report --counters FILE    energy and power of a run, per hardware profile
     hwsim profiles                  the hardware profiles and their sources
+    hwsim netlist --rows R --cols C -o FILE.cir   an ngspice deck of one crossbar tile
 
 Errors a user can cause print one line (``hwsim: error: ...``) and exit with status 2;
 a failed validation exits with status 1.
@@ -86,6 +87,27 @@ def cmd_profiles(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_netlist(args: argparse.Namespace) -> int:
+    from .tile import write_network_decks, write_tile_deck
+
+    if args.network:
+        if args.weights is not None:
+            raise MemslamError("--network builds the weights from the kernel: drop --weights")
+        index = write_network_decks(
+            args.output, grid=args.network, sigma_cells=args.sigma_cells, radius_cells=args.radius_cells,
+            rows=args.rows if args.rows is not None else 64, cols=args.cols if args.cols is not None else 64,
+            seed=args.seed, duration_s=args.duration_s, profile=args.profile, title=args.title,
+            rate_hz=args.rate_hz, spikes=args.spikes)
+        print(index)
+        return 0
+    if args.rows is None or args.cols is None:
+        raise MemslamError("--rows and --cols are required (or --network GRID)")
+    print(write_tile_deck(args.output, rows=args.rows, cols=args.cols, weights=args.weights,
+                          spikes=args.spikes, seed=args.seed, duration_s=args.duration_s,
+                          profile=args.profile, title=args.title, rate_hz=args.rate_hz, gain=args.gain))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hwsim", description="memslam device and circuit layer")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -110,6 +132,23 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("profiles", help="list the hardware profiles and their sources")
     p.set_defaults(func=cmd_profiles)
+
+    p = sub.add_parser("netlist", help="write a self-contained ngspice deck of a crossbar tile (or of every tile)")
+    p.add_argument("--rows", type=int, help="tile rows R (with --network: tile size, default 64)")
+    p.add_argument("--cols", type=int, help="tile columns C (with --network: tile size, default 64)")
+    p.add_argument("--weights", type=Path, help="signed R x C weights, .npy or .csv (default: seeded uniform(-1, 1))")
+    p.add_argument("--spikes", type=Path, help="CSV of time_s,row (default: a seeded random train)")
+    p.add_argument("--rate-hz", type=float, default=100.0, help="rate of the random train per row")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--duration-s", type=float, help="circuit time (default: 100 read steps of the profile)")
+    p.add_argument("--profile", default="memristive-paper", help="memristive profile: read pulse and neuron C")
+    p.add_argument("--gain", type=float, help="neuron current per column current (default: worst column -> 20 uA)")
+    p.add_argument("--title", default="", help="a line of text for the deck's header")
+    p.add_argument("--network", metavar="NXxNYxNZ", help="one deck per occupied tile of a pose-cell network")
+    p.add_argument("--sigma-cells", type=float, default=1.0, help="with --network: kernel sigma (eq. 14)")
+    p.add_argument("--radius-cells", type=int, default=1, help="with --network: kernel radius")
+    p.add_argument("-o", "--output", type=Path, required=True, help="deck file (with --network: a folder)")
+    p.set_defaults(func=cmd_netlist)
     return parser
 
 
