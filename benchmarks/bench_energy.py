@@ -33,11 +33,12 @@ def run_torus(duration_s: float) -> tuple[RunCounters, MLIFPopulation]:
     pop = MLIFPopulation(GRID)
     x, y, z = np.unravel_index(np.arange(w.shape[0]), GRID)
     spikes = ((x - 12) ** 2 + (y - 12) ** 2 + (z - 12) ** 2) <= 4  # seed packet
-    for _ in range(int(round(duration_s / pop.neuron.dt_s))):
+    n_steps = int(round(duration_s / pop.neuron.dt_s))
+    for _ in range(n_steps):
         i_a = EXC_A_PER_WEIGHT * xb.read_weighted(spikes) - INH_A_PER_SPIKE * spikes.sum() + BIAS_A
         spikes = pop.step(i_a.reshape(GRID)).ravel()
         xb.count_output_spikes(spikes)
-    return RunCounters(duration_s=pop.t_s, networks={"position": network_counters(xb, pop)}), pop
+    return RunCounters(duration_s=n_steps * pop.neuron.dt_s, networks={"position": network_counters(xb, pop)}), pop
 
 
 def main() -> None:

@@ -1,0 +1,60 @@
+"""ngspice wall time per simulated second for crossbar tiles, with the SPICE-vs-behavioural
+agreement of each run (the acceptance budget of issue 3: 1 % column currents, 0.1 ms spike
+times, 5 % energy).
+
+Seeded uniform(-1, 1) weights on the paper's devices, 100 Hz random row spikes on the 1 ms
+grid, 1 ms reads at 0.1 V (memristive-paper), the worst column mapped to 80 uA.
+
+    python benchmarks/bench_tile_spice.py [--sizes 16 32] [--duration-s 0.1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from hwsim.crossbar import Crossbar, CrossbarConfig
+from hwsim.spice import SpiceOptions
+from hwsim.tile import TileDrive, auto_gain, random_spike_train, simulate_tile_behavioural, simulate_tile_spice, spike_steps
+
+
+def compare(n: int, duration_s: float, options: SpiceOptions) -> None:
+    rng = np.random.default_rng(n)
+    w = rng.uniform(-1, 1, (n, n))
+    xb = Crossbar.from_weights(w, CrossbarConfig(tile_rows=n, tile_cols=n))
+    gp, gm = xb.tile_conductances(0)
+    drive = TileDrive(v_read_v=0.1, t_pulse_s=1e-3, dt_s=1e-3, gain=auto_gain(gp, gm, 0.1, target_a=80e-6))
+    t, r = random_spike_train(n, duration_s, 1e-3, 100.0, seed=n)
+    counts = spike_steps(t, r, n, int(round(duration_s / 1e-3)), 1e-3)
+    t0 = time.perf_counter()
+    beh = simulate_tile_behavioural(gp, gm, counts, drive=drive)
+    t1 = time.perf_counter()
+    ref = simulate_tile_spice(gp, gm, counts, drive=drive, options=options)
+    t2 = time.perf_counter()
+    err_i = np.abs(beh.column_current_a - ref.column_current_a).max() / np.abs(ref.column_current_a).max()
+    same = all(a.size == b.size for a, b in zip(beh.spike_times_s, ref.spike_times_s))
+    dts = [np.abs(a - b).max() for a, b in zip(beh.spike_times_s, ref.spike_times_s) if a.size == b.size and a.size]
+    print(f"{n}x{n} tile, {duration_s * 1e3:g} ms (max step {options.max_step_s:g} s, reltol {options.reltol:g}): "
+          f"ngspice {t2 - t1:.1f} s = {(t2 - t1) / duration_s:.0f} s per simulated s; behavioural {t1 - t0:.2f} s")
+    print(f"  column currents max error {err_i:.2e} of the largest; spikes "
+          f"{sum(s.size for s in ref.spike_times_s)} SPICE / {sum(s.size for s in beh.spike_times_s)} behavioural "
+          f"(same per column: {same}), max |dt| {max(dts) * 1e3 if dts else float('nan'):.4f} ms; "
+          f"energy {ref.total_j:.4g} J vs {beh.total_j:.4g} J ({abs(beh.total_j / ref.total_j - 1):.2e})", flush=True)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[16, 32])
+    ap.add_argument("--duration-s", type=float, default=0.1)
+    ap.add_argument("--max-step-s", type=float, default=5e-5)
+    ap.add_argument("--reltol", type=float, default=1e-5)
+    args = ap.parse_args()
+    opts = SpiceOptions(max_step_s=args.max_step_s, reltol=args.reltol)
+    for n in args.sizes:
+        compare(n, args.duration_s, opts)
+
+
+if __name__ == "__main__":
+    main()
