@@ -302,6 +302,9 @@ def simulate(trajectory_name_or_path: str | os.PathLike, seed: int = 0,
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ParameterError(f"seed must be an integer >= 0, got {seed!r}")
     seed = int(seed)
+    if not config.camera.enabled:
+        raise ParameterError("[camera] enabled = false: the front camera gives the frames and cannot be "
+                             "disabled (set [down_camera] enabled = true to record the down camera too)")
     traj = load_trajectory(trajectory_name_or_path, config.flight)
     cam, down = config.camera, config.down_camera
     imu, gps, odom = simulate_sensors(traj, seed, config.sensors, frame_rate_hz=cam.rate_hz)

@@ -89,7 +89,8 @@ class WorldParams:
     jitter_m : uniform random offset of each landmark from its lattice point (repetitive
         style; the rich style jitters by 0.4 spacing).
     ground_tile_m : period of the ground texture (repetitive style; rich uses 64 m).
-    texel_m : size of one ground texel.
+    texel_m : size of one ground texel (at least 0.125 m in the rich style; the texture
+        side is rounded up to a power of two texels).
     visibility_m : haze e-folding distance; landmarks beyond 2.5 visibility are not drawn.
     clearance_m : landmarks closer than this (plus their own radius) to the flight path,
         and taller than the flight there minus this, are removed (see :func:`clear_path`).
