@@ -565,10 +565,11 @@ def load_trajectory(name_or_path: str | os.PathLike, flight: FlightParams = Flig
     truth, anything else as TUM.
     """
     text = str(name_or_path)
+    if not isinstance(name_or_path, os.PathLike) and (text.upper() in _BUILDERS or text.lower() in _ALIASES):
+        return builtin_trajectory(text, flight)   # a name wins over a file of that name
     p = Path(text)
-    looks_like_path = p.suffix != "" or os.sep in text or p.exists()
-    if not looks_like_path:
-        return builtin_trajectory(text, flight)
+    if not (p.suffix != "" or os.sep in text or p.exists()):
+        return builtin_trajectory(text, flight)   # raises: unknown trajectory name
     if not p.exists():
         raise InputError(f"{p}: file not found (and not a trajectory name: "
                          f"{', '.join(TRAJECTORY_NAMES)})")
