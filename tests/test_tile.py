@@ -296,7 +296,7 @@ def test_network_decks_run_in_batch_ngspice(capsys, tmp_path):
 
 # --- SPICE vs behavioural ------------------------------------------------------------------------
 
-def _equivalence(n, duration_s, seed):
+def _equivalence(n, duration_s, seed, options=None):
     rng = np.random.default_rng(seed)
     w = rng.uniform(-1, 1, (n, n))
     xb = Crossbar.from_weights(w, CrossbarConfig(tile_rows=n, tile_cols=n))
@@ -306,7 +306,7 @@ def _equivalence(n, duration_s, seed):
     t, r = random_spike_train(n, duration_s, 1e-3, 100.0, seed=seed)
     counts = spike_steps(t, r, n, int(round(duration_s / 1e-3)), 1e-3)
     beh = simulate_tile_behavioural(gp, gm, counts, drive=drive)
-    ref = simulate_tile_spice(gp, gm, counts, drive=drive)
+    ref = simulate_tile_spice(gp, gm, counts, drive=drive, options=options)
     scale = np.abs(ref.column_current_a).max()
     err_i = np.abs(beh.column_current_a - ref.column_current_a).max() / scale
     assert err_i < 0.01, f"column currents differ by {err_i:.2%} of the largest"
@@ -323,3 +323,24 @@ def _equivalence(n, duration_s, seed):
 @pytest.mark.spice
 def test_spice_vs_behavioural_tile_8x8():
     _equivalence(8, 0.1, seed=8)
+
+
+# ngspice needs ~0.5 ms of wall time per accepted step for 8x8 and ~15x that for 32x32 (its
+# B-sources are interpreted): the larger tiles run over shorter windows, with the looser
+# step control that benchmarks/bench_tile_spice.py measured to keep errors below 2e-4.
+# The full 100 ms runs of 16x16 and 32x32 are in that benchmark.
+FAST = dict(max_step_s=5e-5, reltol=1e-5)
+
+
+@pytest.mark.spice
+@pytest.mark.slow
+def test_spice_vs_behavioural_tile_16x16():
+    from hwsim.spice import SpiceOptions
+    _equivalence(16, 0.04, seed=16, options=SpiceOptions(**FAST))
+
+
+@pytest.mark.spice
+@pytest.mark.slow
+def test_spice_vs_behavioural_tile_32x32():
+    from hwsim.spice import SpiceOptions
+    _equivalence(32, 0.005, seed=32, options=SpiceOptions(**FAST))
