@@ -31,7 +31,7 @@ deviation, eq. 17 is the wrap-around distance (x' - i) mod n).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np

@@ -344,3 +344,11 @@ def test_spice_vs_behavioural_tile_16x16():
 def test_spice_vs_behavioural_tile_32x32():
     from hwsim.spice import SpiceOptions
     _equivalence(32, 0.005, seed=32, options=SpiceOptions(**FAST))
+
+
+def test_read_spike_csv_accepts_header_blank_lines_and_equal_times(tmp_path):
+    f = tmp_path / "s.csv"
+    f.write_text("time_s,row\n\n0.001,2\n0.001,0\n0.004,1\n")
+    t, r = read_spike_csv(f, 3)
+    np.testing.assert_array_equal(t, [0.001, 0.001, 0.004])
+    np.testing.assert_array_equal(r, [2, 0, 1])
