@@ -202,7 +202,7 @@ def _check_stream(name: str, t_s: np.ndarray, *arrays: np.ndarray) -> None:
         raise InputError(f"{name}: timestamps not increasing at sample {bad[0] + 1}")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # arrays inside: compare fields explicitly
 class Dataset:
     """A recorded or simulated flight. See the module docstring for the API."""
 

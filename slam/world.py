@@ -192,7 +192,7 @@ class _Prims(NamedTuple):
     shade: np.ndarray   # (k,)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # arrays inside: compare fields explicitly
 class World:
     """A world: its parameters, ground texture and landmarks (and their primitives)."""
 
