@@ -286,11 +286,12 @@ def _interpolate_pose(gt: GroundTruth, t_s: np.ndarray) -> tuple[np.ndarray, np.
 # --------------------------------------------------------------------------------------
 # simulation
 
-def _progress(iterable, total: int, desc: str, enabled: bool):
+def _progress(iterable, total: int, desc: str, enabled: bool, unit: str = "frame"):
+    """A tqdm progress bar on stderr (or the bare iterable)."""
     if not enabled:
         return iterable
     from tqdm import tqdm
-    return tqdm(iterable, total=total, desc=desc, unit="frame", file=sys.stderr, leave=False)
+    return tqdm(iterable, total=total, desc=desc, unit=unit, file=sys.stderr, leave=False)
 
 
 def simulate(trajectory_name_or_path: str | os.PathLike, seed: int = 0,
@@ -605,7 +606,7 @@ def read_bag(path: str | os.PathLike, topics: BagTopics = BagTopics(), camera: s
             conns = [c for c in reader.connections if c.topic in by_topic]
             total = sum(c.msgcount for c in conns)
             it = reader.messages(connections=conns)
-            for conn, _, raw in _progress(it, total, f"read {p.name}", progress):
+            for conn, _, raw in _progress(it, total, f"read {p.name}", progress, unit="msg"):
                 key = by_topic[conn.topic]
                 msg = store.deserialize_ros1(raw, conn.msgtype)
                 where = f"{p}: topic {conn.topic} message {len(samples[key])}"
@@ -630,9 +631,12 @@ def read_bag(path: str | os.PathLike, topics: BagTopics = BagTopics(), camera: s
 
     t0 = min(s[0][0] for s in streams.values())
     t_img, img_rows = streams["image"]
+    shapes = [r[1].shape for r in img_rows]
+    if len(set(shapes)) != 1:
+        k = next(i for i, sh in enumerate(shapes) if sh != shapes[0])
+        raise InputError(f"{p}: topic {image_topic}: image size changes at message {k} "
+                         f"({shapes[k][1]}x{shapes[k][0]} after {shapes[0][1]}x{shapes[0][0]})")
     frames = np.stack([r[1] for r in img_rows])
-    if len({f.shape for f in (r[1] for r in img_rows)}) != 1:  # pragma: no cover - np.stack fails first
-        raise InputError(f"{p}: topic {image_topic}: images change size")
     t_imu, imu_rows = streams["imu"]
     imu = ImuSamples(t_imu - t0, np.array([r[1] for r in imu_rows]), np.array([r[2] for r in imu_rows]))
     t_gt, gt_rows = streams["ground_truth"]
