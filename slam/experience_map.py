@@ -1,0 +1,371 @@
+"""Experience map: a graph of experiences, transitions and relaxation (paper Section 4).
+
+An experience (eq. 27) holds the pose-cell centroid(s) P, the view cell V and the map
+position p = (x, y, z) with a yaw. Each frame the current (P, V) is scored against every
+experience,
+
+    S = mu_p |P_i - P_j| + mu_v |V_i - V_j|                               # eq. (28)
+
+with |P_i - P_j| the wrap-around (toroidal) Euclidean distance in cells and
+|V_i - V_j| = 0 for the same view cell and 1 otherwise (half the L1 distance of one-hot
+view vectors). If no experience scores below S_max a new one is made at
+p_current + delta p (eqs. 29-30) with a transition from the current one. If another
+experience scores below S_max the map moves to it; if the two were not linked, the new
+link closes a cycle: a loop closure. Relaxation (eq. 31) then pulls every experience
+towards the positions its links predict.
+
+Conventions follow OpenRatSLAM's experience map: a transition stores the odometric
+displacement in the frame (yaw) of the experience it leaves and the yaw change, so that
+correcting an experience's yaw turns the links that leave it; and the relaxation also
+corrects yaw. Eq. (31) as printed subtracts delta p^{ki} for incoming links; the
+constraint of an incoming link k -> i is p^i = p^k + delta p^{ki}, so the residual used
+here is p^k + delta p^{ki} - p^i (the same residual as for the outgoing link seen from k).
+
+References
+----------
+Pirozzo et al. 2025, Section 4, eqs. (27)-(31) (eq. 30 writes e_i for the new e_j,
+ERRATA.md); Milford & Wyeth 2008; Ball et al. 2013 (OpenRatSLAM), ExperienceMap.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any, Mapping, NamedTuple, Sequence
+
+import numpy as np
+
+from hwsim.errors import ParameterError
+from hwsim.io import atomic_write_text
+from hwsim.params import params_from_mapping
+
+from .errors import InputError
+
+__all__ = ["ExperienceMapParams", "ExpUpdate", "ExperienceMap", "torus_distance_cells", "wrap_angle_rad"]
+
+
+@dataclass(frozen=True)
+class ExperienceMapParams:
+    """Experience map (paper Section 4, eqs. 27-31).
+
+    Attributes
+    ----------
+    mu_p : weight of the pose-cell distance in S, per cell (eq. 28).
+    mu_v : weight of the view-cell difference in S (eq. 28).
+    s_max : an experience matches when S < s_max (eq. 28); with mu_p = mu_v = s_max = 1,
+        as in OpenRatSLAM, a match needs the same view and P within one cell.
+    correction_rate : alpha of eq. (31).
+    relaxation_loops : relaxation iterations run after each update (eq. 31).
+    normalise_by_links : divide each experience's correction by its number of links
+        (N_j + N_t). The simultaneous (vectorised) form of eq. (31) is gradient descent with
+        step alpha, which oscillates for alpha * 2 * (links of an experience) >= 2; divided
+        by the links it is stable for any alpha < 1, whatever the degree of the graph.
+        False applies eq. (31) literally.
+    anchor_first_experience : keep the first experience (the launch pose, known by
+        definition) fixed in relaxation; without an anchor the relaxed map keeps its shape
+        but turns and slides as a whole by the mean of the closure error, which an
+        unaligned RMSE (eq. 32) counts in full. False relaxes every experience, as
+        OpenRatSLAM does.
+    """
+
+    mu_p: float = 1.0
+    mu_v: float = 1.0
+    s_max: float = 1.0
+    correction_rate: float = 0.5
+    relaxation_loops: int = 20
+    normalise_by_links: bool = True
+    anchor_first_experience: bool = True
+
+    def __post_init__(self) -> None:
+        name = type(self).__name__
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name in ("normalise_by_links", "anchor_first_experience"):
+                if not isinstance(value, bool):
+                    raise ParameterError(f"{name}.{f.name}: expected true or false, got {value!r}")
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ParameterError(f"{name}.{f.name}: expected a finite number, got {value!r}")
+        for key in ("mu_p", "mu_v"):
+            if not getattr(self, key) >= 0:
+                raise ParameterError(f"{name}.{key}: must be >= 0, got {getattr(self, key)!r}")
+        if not self.s_max > 0:
+            raise ParameterError(f"{name}.s_max: must be > 0, got {self.s_max!r}")
+        if not 0 < self.correction_rate < 1:
+            raise ParameterError(f"{name}.correction_rate: must be in (0, 1), got {self.correction_rate!r}")
+        loops = self.relaxation_loops
+        if loops != int(loops) or loops < 0:
+            raise ParameterError(f"{name}.relaxation_loops: must be an integer >= 0, got {loops!r}")
+        object.__setattr__(self, "relaxation_loops", int(loops))
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any], source: str = "") -> "ExperienceMapParams":
+        """From a TOML table; unknown keys and bad values are errors naming the key."""
+        return params_from_mapping(cls, data, source)
+
+
+class ExpUpdate(NamedTuple):
+    """Outcome of one :meth:`ExperienceMap.update`.
+
+    experience_id : the current experience after the update.
+    created : a new experience was made.
+    loop_closure : the map moved to an experience it had no link to from the current one.
+    score : S of the best existing experience (eq. 28), inf when there was none.
+    """
+
+    experience_id: int
+    created: bool
+    loop_closure: bool
+    score: float
+
+
+def wrap_angle_rad(angle_rad: Any) -> Any:
+    """Wrap angles to [-pi, pi)."""
+    return (np.asarray(angle_rad) + math.pi) % (2 * math.pi) - math.pi
+
+
+def torus_distance_cells(a: np.ndarray, b: np.ndarray, grid_shape_cells: Sequence[float]) -> np.ndarray:
+    """Euclidean distance on the torus between centroids a (..., d) and b (..., d), in cells.
+
+    Each axis wraps at its grid size: (x' - i) mod n, taking the shorter way (eq. 17).
+    """
+    n = np.asarray(grid_shape_cells, dtype=np.float64)
+    d = np.abs(np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)) % n
+    d = np.minimum(d, n - d)
+    return np.sqrt((d * d).sum(axis=-1))
+
+
+def _rotate_z(xyz: np.ndarray, yaw_rad: np.ndarray) -> np.ndarray:
+    """Rotate vectors (..., 3) about z by yaw (...)."""
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    out = np.empty_like(xyz)
+    out[..., 0] = c * xyz[..., 0] - s * xyz[..., 1]
+    out[..., 1] = s * xyz[..., 0] + c * xyz[..., 1]
+    out[..., 2] = xyz[..., 2]
+    return out
+
+
+class ExperienceMap:
+    """The experience graph, in growing arrays (no per-experience objects).
+
+    Parameters
+    ----------
+    grid_shape_cells : size of each axis of the pose-cell centroid vector, for the
+        wrap-around distance; e.g. (n_x, n_y, n_z, n_theta), or the six axes of both networks.
+    params : :class:`ExperienceMapParams`.
+    start_xyz_m, start_yaw_rad : pose given to the first experience.
+    """
+
+    def __init__(self, grid_shape_cells: Sequence[float], params: ExperienceMapParams = ExperienceMapParams(),
+                 start_xyz_m: Sequence[float] = (0.0, 0.0, 0.0), start_yaw_rad: float = 0.0) -> None:
+        shape = np.asarray(grid_shape_cells, dtype=np.float64).reshape(-1)
+        if shape.size == 0 or not np.all(np.isfinite(shape)) or not np.all(shape > 0):
+            raise ParameterError(f"ExperienceMap.grid_shape_cells: need sizes > 0, got {list(grid_shape_cells)}")
+        start = np.asarray(start_xyz_m, dtype=np.float64).reshape(-1)
+        if start.shape != (3,) or not np.all(np.isfinite(start)) or not math.isfinite(start_yaw_rad):
+            raise ParameterError(f"ExperienceMap.start_xyz_m: need 3 finite values, got {start_xyz_m!r}")
+        self.params = params
+        self.grid_shape_cells = shape
+        self._start_xyz = start
+        self._start_yaw = float(start_yaw_rad)
+        d = shape.size
+        self._n = 0
+        self._xyz = np.empty((64, 3))
+        self._yaw = np.empty(64)
+        self._pc = np.empty((64, d))
+        self._view = np.empty(64, dtype=np.int64)
+        self._m = 0
+        self._from = np.empty(64, dtype=np.intp)
+        self._to = np.empty(64, dtype=np.intp)
+        self._dxyz = np.empty((64, 3))
+        self._dyaw = np.empty(64)
+        self._linked: set[tuple[int, int]] = set()
+        self._current = -1
+        self._acc_xyz = np.zeros(3)      # odometry since the current experience, in its frame
+        self._acc_yaw = 0.0
+        self.loop_closures = 0
+
+    # --- accessors ---------------------------------------------------------------------
+    @property
+    def n_experiences(self) -> int:
+        return self._n
+
+    @property
+    def current_id(self) -> int:
+        """Index of the current experience (-1 before the first update)."""
+        return self._current
+
+    @property
+    def positions_xyz_m(self) -> np.ndarray:
+        """Map positions of the experiences (n, 3), a copy."""
+        return self._xyz[: self._n].copy()
+
+    @property
+    def yaw_rad(self) -> np.ndarray:
+        """Map yaw of the experiences (n,), a copy."""
+        return self._yaw[: self._n].copy()
+
+    @property
+    def view_ids(self) -> np.ndarray:
+        return self._view[: self._n].copy()
+
+    @property
+    def pose_cell_centroids(self) -> np.ndarray:
+        return self._pc[: self._n].copy()
+
+    @property
+    def links(self) -> dict[str, np.ndarray]:
+        """Transitions as arrays: from_id, to_id (m,), delta_xyz_m (m, 3) in the frame of
+        from_id, delta_yaw_rad (m,) (eq. 29)."""
+        m = self._m
+        return {"from_id": self._from[:m].copy(), "to_id": self._to[:m].copy(),
+                "delta_xyz_m": self._dxyz[:m].copy(), "delta_yaw_rad": self._dyaw[:m].copy()}
+
+    def current_pose(self) -> tuple[np.ndarray, float]:
+        """Estimate (xyz_m (3,), yaw_rad): the current experience plus odometry since it."""
+        if self._current < 0:
+            return self._start_xyz + _rotate_z(self._acc_xyz, np.float64(self._start_yaw)), \
+                float(wrap_angle_rad(self._start_yaw + self._acc_yaw))
+        i = self._current
+        xyz = self._xyz[i] + _rotate_z(self._acc_xyz, self._yaw[i])
+        return xyz, float(wrap_angle_rad(self._yaw[i] + self._acc_yaw))
+
+    # --- growth ------------------------------------------------------------------------
+    @staticmethod
+    def _grow(arr: np.ndarray, need: int) -> np.ndarray:
+        if need <= arr.shape[0]:
+            return arr
+        return np.concatenate([arr, np.empty_like(arr)])
+
+    def _add_experience(self, xyz: np.ndarray, yaw: float, pc: np.ndarray, view_id: int) -> int:
+        n = self._n
+        self._xyz, self._yaw = self._grow(self._xyz, n + 1), self._grow(self._yaw, n + 1)
+        self._pc, self._view = self._grow(self._pc, n + 1), self._grow(self._view, n + 1)
+        self._xyz[n], self._yaw[n], self._pc[n], self._view[n] = xyz, wrap_angle_rad(yaw), pc, view_id
+        self._n = n + 1
+        return n
+
+    def _add_link(self, i: int, j: int) -> None:
+        m = self._m
+        for name in ("_from", "_to", "_dxyz", "_dyaw"):
+            setattr(self, name, self._grow(getattr(self, name), m + 1))
+        self._from[m], self._to[m] = i, j
+        self._dxyz[m], self._dyaw[m] = self._acc_xyz, wrap_angle_rad(self._acc_yaw)   # eq. (29)
+        self._m = m + 1
+        self._linked.add((min(i, j), max(i, j)))
+
+    # --- the update --------------------------------------------------------------------
+    def update(self, odometry_delta_xyz_m: Sequence[float], delta_yaw_rad: float,
+               pose_cell_centroid: Sequence[float], view_id: int) -> ExpUpdate:
+        """One frame: integrate odometry, score (eq. 28), create or move, relax (eq. 31).
+
+        Parameters
+        ----------
+        odometry_delta_xyz_m : displacement over the frame in the level body frame at the
+            start of the frame (e.g. velocity_body_m_s * frame period), in m.
+        delta_yaw_rad : yaw change over the frame, in rad.
+        pose_cell_centroid : centroid(s) of the pose-cell packet(s), in cells, one per axis
+            of ``grid_shape_cells``.
+        view_id : the view cell (template) of this frame.
+        """
+        delta = np.asarray(odometry_delta_xyz_m, dtype=np.float64).reshape(-1)
+        pc = np.asarray(pose_cell_centroid, dtype=np.float64).reshape(-1)
+        if delta.shape != (3,) or not np.all(np.isfinite(delta)):
+            raise InputError(f"experience map: odometry_delta_xyz_m must be 3 finite values, got {odometry_delta_xyz_m!r}")
+        if not math.isfinite(delta_yaw_rad):
+            raise InputError(f"experience map: delta_yaw_rad must be finite, got {delta_yaw_rad!r}")
+        if pc.shape != self.grid_shape_cells.shape or not np.all(np.isfinite(pc)):
+            raise InputError(f"experience map: pose_cell_centroid must be {self.grid_shape_cells.size} finite "
+                             f"values, got {pose_cell_centroid!r}")
+        if isinstance(view_id, bool) or int(view_id) != view_id or view_id < 0:
+            raise InputError(f"experience map: view_id must be an integer >= 0, got {view_id!r}")
+        view_id = int(view_id)
+
+        # integrate in the frame of the current experience; the midpoint yaw makes a
+        # turn made while moving bend the step by half its angle
+        mid = np.float64(self._acc_yaw + 0.5 * delta_yaw_rad)
+        self._acc_xyz = self._acc_xyz + _rotate_z(delta, mid)
+        self._acc_yaw += float(delta_yaw_rad)
+
+        if self._n == 0:
+            xyz, yaw = self.current_pose()
+            self._current = self._add_experience(xyz, yaw, pc, view_id)
+            self._acc_xyz, self._acc_yaw = np.zeros(3), 0.0
+            return ExpUpdate(self._current, True, False, math.inf)
+
+        p = self.params
+        n = self._n
+        score = (p.mu_p * torus_distance_cells(self._pc[:n], pc[None, :], self.grid_shape_cells)   # eq. (28)
+                 + p.mu_v * (self._view[:n] != view_id))
+        best = int(np.argmin(score))
+        best_score = float(score[best])
+        created = closure = False
+        if best_score >= p.s_max:
+            xyz, yaw = self.current_pose()                                   # eq. (30): p^i + delta p^ij
+            new = self._add_experience(xyz, yaw, pc, view_id)
+            self._add_link(self._current, new)
+            self._current, created = new, True
+            self._acc_xyz, self._acc_yaw = np.zeros(3), 0.0
+        elif best != self._current:
+            key = (min(best, self._current), max(best, self._current))
+            if key not in self._linked:
+                self._add_link(self._current, best)
+                self.loop_closures += 1
+                closure = True
+            self._current = best
+            self._acc_xyz, self._acc_yaw = np.zeros(3), 0.0
+        if self.loop_closures:
+            # without a cycle every link is satisfied by construction: nothing to relax
+            self.relax(p.relaxation_loops)
+        return ExpUpdate(self._current, created, closure, best_score)
+
+    def relax(self, loops: int) -> None:
+        """Run ``loops`` simultaneous iterations of eq. (31) over every link, both ends."""
+        m, n = self._m, self._n
+        if m == 0 or loops <= 0:
+            return
+        a, b = self._from[:m], self._to[:m]
+        dxyz, dyaw = self._dxyz[:m], self._dyaw[:m]
+        alpha = self.params.correction_rate
+        if self.params.normalise_by_links:
+            deg = np.bincount(a, minlength=n) + np.bincount(b, minlength=n)
+            gain = alpha / np.maximum(deg, 1)
+        else:
+            gain = np.full(n, alpha)
+        if self.params.anchor_first_experience:
+            gain[0] = 0.0
+        xyz, yaw = self._xyz[:n], self._yaw[:n]
+        for _ in range(loops):
+            # residual of each link: where the link puts its end minus where the end is
+            r_xyz = xyz[b] - (xyz[a] + _rotate_z(dxyz, yaw[a]))
+            r_yaw = wrap_angle_rad(yaw[b] - (yaw[a] + dyaw))
+            c_xyz = np.zeros((n, 3))
+            c_yaw = np.zeros(n)
+            np.add.at(c_xyz, a, r_xyz)           # eq. (31), first sum: p^j - p^i - delta p^ij
+            np.add.at(c_xyz, b, -r_xyz)          # eq. (31), second sum: p^k + delta p^ki - p^i
+            np.add.at(c_yaw, a, r_yaw)
+            np.add.at(c_yaw, b, -r_yaw)
+            xyz += gain[:, None] * c_xyz
+            yaw[:] = wrap_angle_rad(yaw + gain * c_yaw)
+
+    # --- output ------------------------------------------------------------------------
+    def to_csv(self, path) -> Any:
+        """Write the experiences (id, x_m, y_m, z_m, yaw_rad, view_id, pc_0..) atomically."""
+        d = self.grid_shape_cells.size
+        header = ["id", "x_m", "y_m", "z_m", "yaw_rad", "view_id"] + [f"pc_{k}_cells" for k in range(d)]
+        lines = [",".join(header)]
+        for i in range(self._n):
+            x, y, z = self._xyz[i]
+            row = [str(i), repr(float(x)), repr(float(y)), repr(float(z)), repr(float(self._yaw[i])),
+                   str(int(self._view[i]))] + [repr(float(v)) for v in self._pc[i]]
+            lines.append(",".join(row))
+        return atomic_write_text(path, "\n".join(lines) + "\n")
+
+    def links_to_csv(self, path) -> Any:
+        """Write the links (from_id, to_id, dx_m, dy_m, dz_m, dyaw_rad) atomically."""
+        lines = ["from_id,to_id,dx_m,dy_m,dz_m,dyaw_rad"]
+        for k in range(self._m):
+            dx, dy, dz = self._dxyz[k]
+            lines.append(f"{self._from[k]},{self._to[k]},{float(dx)!r},{float(dy)!r},{float(dz)!r},"
+                         f"{float(self._dyaw[k])!r}")
+        return atomic_write_text(path, "\n".join(lines) + "\n")

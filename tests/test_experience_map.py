@@ -1,0 +1,159 @@
+"""Experience map (eqs. 27-31): scoring, creation, loop closure, relaxation, I/O."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from hwsim.errors import MemslamError, ParameterError
+from hwsim.params import params_from_mapping
+from slam.experience_map import ExperienceMap, ExperienceMapParams, torus_distance_cells, wrap_angle_rad
+
+GRID = (30, 30, 30, 36)
+
+
+def _fly_square(params, scale=1.02, yaw_bias=0.05, side_m=10.0, step_m=0.5, extra_steps=6, extra_loops=0):
+    """Drive a square (left turns in place) and on past the start, with biased odometry.
+
+    The pose-cell centroid is idealised as the true pose in cells (1 m per cell), as if
+    the view calibration had pulled the packet back; the view id is the place (pose).
+    Returns the map and the true position of each experience.
+    """
+    em = ExperienceMap(GRID, params)
+    pos, yaw, places, truth = np.zeros(3), 0.0, {}, []
+
+    def observe():
+        key = (round(pos[0], 3) + 0.0, round(pos[1], 3) + 0.0, round(float(wrap_angle_rad(yaw)), 3) + 0.0)
+        pc = np.array([pos[0] % 30, pos[1] % 30, 0.0, (yaw / (2 * math.pi) * 36) % 36])
+        return pc, places.setdefault(key, len(places))
+
+    em.update([0.0, 0.0, 0.0], 0.0, *observe())
+    truth.append(pos.copy())
+    steps = ([(step_m, 0.0)] * int(side_m / step_m) + [(0.0, math.pi / 2)]) * 4 + [(step_m, 0.0)] * extra_steps
+    for d_m, dyaw in steps:
+        yaw += dyaw
+        pos = pos + np.array([math.cos(yaw) * d_m, math.sin(yaw) * d_m, 0.0])
+        r = em.update([d_m * scale, 0.0, 0.0], dyaw * (1 + yaw_bias), *observe())
+        if r.created:
+            truth.append(pos.copy())
+    em.relax(extra_loops)
+    return em, np.array(truth)
+
+
+def _rmse(em, truth):
+    return float(np.sqrt(np.mean(np.sum((em.positions_xyz_m - truth) ** 2, axis=1))))
+
+
+def test_square_loop_closes_and_relaxation_reduces_map_error():
+    # same biased flight: without relaxation, and with 20 loops per update plus 3000 more
+    raw, truth = _fly_square(ExperienceMapParams(relaxation_loops=0))
+    relaxed, truth2 = _fly_square(ExperienceMapParams(relaxation_loops=20), extra_loops=3000)
+    before, after = _rmse(raw, truth), _rmse(relaxed, truth2)
+    print(f"square 10 m, odometry scale 1.02, yaw +5%: {relaxed.n_experiences} experiences, "
+          f"{relaxed.loop_closures} loop closure(s), RMSE {before:.3f} m -> {after:.3f} m")
+    assert relaxed.loop_closures == 1 and raw.loop_closures == 1
+    assert relaxed.n_experiences == truth2.shape[0] == 84   # 80 places + 4 turns, the rest revisited
+    # the bias must matter (else the test proves nothing): 18 deg of heading error
+    assert before > 0.5
+    # measured 0.98 -> 0.18 m; half is a margin for small changes of the update order
+    assert after < 0.5 * before
+    # the anchored launch experience stays where it is
+    np.testing.assert_array_equal(relaxed.positions_xyz_m[0], [0.0, 0.0, 0.0])
+
+
+def test_without_loop_nothing_is_relaxed_and_map_is_dead_reckoning():
+    # an open path: each experience is p_prev + delta p (eq. 30), no closure, no change
+    em = ExperienceMap((10, 10, 10, 36))
+    for k in range(5):
+        r = em.update([1.0, 0.0, 0.0], math.pi / 2 if k == 2 else 0.0, [k, 0, 0, 0], k)
+        assert r.created and not r.loop_closure
+    # the first experience is the start plus the first frame's odometry; the midpoint
+    # rule makes the 90 deg turn bend the third step by 45 deg
+    h = math.sqrt(0.5)
+    np.testing.assert_allclose(em.positions_xyz_m,
+                               [[1, 0, 0], [2, 0, 0], [2 + h, h, 0], [2 + h, 1 + h, 0], [2 + h, 2 + h, 0]],
+                               atol=1e-12)  # float rounding only
+    assert em.loop_closures == 0
+    links = em.links
+    np.testing.assert_array_equal(links["from_id"], [0, 1, 2, 3])
+    np.testing.assert_array_equal(links["to_id"], [1, 2, 3, 4])
+
+
+def test_score_below_s_max_moves_to_experience_and_same_experience_stays():
+    em = ExperienceMap((10, 10, 10, 36))
+    em.update([0, 0, 0], 0.0, [0, 0, 0, 0], 0)
+    em.update([1, 0, 0], 0.0, [1.5, 0, 0, 0], 1)
+    em.update([1, 0, 0], 0.0, [3.0, 0, 0, 0], 2)
+    # same view 0 and P within 0.4 cells of experience 0: S = 0.4 < 1, not linked to 2
+    r = em.update([-2, 0, 0], 0.0, [9.8, 0.3, 0, 0], 0)   # 9.8 wraps to -0.2
+    assert (r.experience_id, r.created, r.loop_closure) == (0, False, True)
+    assert r.score == pytest.approx(math.hypot(0.2, 0.3))
+    # same again: stays, no new closure
+    r = em.update([0, 0, 0], 0.0, [0.1, 0, 0, 0], 0)
+    assert (r.experience_id, r.created, r.loop_closure) == (0, False, False)
+    # the same P with a different view scores mu_v = 1 >= s_max: a new experience
+    r = em.update([0, 0, 0], 0.0, [0.1, 0, 0, 0], 7)
+    assert r.created and em.n_experiences == 4
+    # moving back to experience 0 along a link is not a loop closure
+    r = em.update([0, 0, 0], 0.0, [0.0, 0, 0, 0], 0)
+    assert r.experience_id == 0 and not r.loop_closure and em.loop_closures == 1
+
+
+def test_torus_distance_wraps_each_axis():
+    n = (30, 30, 36)
+    assert torus_distance_cells([0.5, 0, 0], [29.5, 0, 0], n) == pytest.approx(1.0)
+    assert torus_distance_cells([0, 0, 35], [0, 0, 1], n) == pytest.approx(2.0)
+    assert torus_distance_cells([15, 0, 0], [0, 0, 0], n) == pytest.approx(15.0)   # half way: either way
+    assert torus_distance_cells([3, 4, 0], [0, 0, 0], n) == pytest.approx(5.0)
+    rng = np.random.default_rng(1)
+    a, b = rng.uniform(0, 30, (100, 3)), rng.uniform(0, 30, (100, 3))
+    d = torus_distance_cells(a, b, n)
+    # symmetric, invariant to whole turns, never more than the half-diagonal
+    np.testing.assert_allclose(d, torus_distance_cells(b, a, n), atol=1e-12)
+    np.testing.assert_allclose(d, torus_distance_cells(a + np.array(n) * 3, b, n), atol=1e-9)
+    assert np.all(d <= 0.5 * np.linalg.norm(n) + 1e-12)
+
+
+def test_current_pose_adds_odometry_since_experience():
+    em = ExperienceMap((10, 10, 10, 36), start_xyz_m=(1.0, 2.0, 3.0), start_yaw_rad=math.pi / 2)
+    em.update([0, 0, 0], 0.0, [0, 0, 0, 0], 0)
+    em.update([2.0, 0, 0.5], 0.0, [0, 0, 0, 0], 0)   # same experience: odometry accumulates
+    xyz, yaw = em.current_pose()
+    np.testing.assert_allclose(xyz, [1.0, 4.0, 3.5], atol=1e-12)   # forward is +y at yaw pi/2
+    assert yaw == pytest.approx(math.pi / 2)
+
+
+def test_deterministic_and_csv(tmp_path):
+    a, _ = _fly_square(ExperienceMapParams())
+    b, _ = _fly_square(ExperienceMapParams())
+    np.testing.assert_array_equal(a.positions_xyz_m, b.positions_xyz_m)
+    np.testing.assert_array_equal(a.yaw_rad, b.yaw_rad)
+    path = a.to_csv(tmp_path / "experience_map.csv")
+    data = np.loadtxt(path, delimiter=",", skiprows=1)
+    assert open(path).readline().strip().split(",")[:6] == ["id", "x_m", "y_m", "z_m", "yaw_rad", "view_id"]
+    np.testing.assert_array_equal(data[:, 1:4], a.positions_xyz_m)   # repr round-trips exactly
+    links = np.loadtxt(a.links_to_csv(tmp_path / "links.csv"), delimiter=",", skiprows=1)
+    assert links.shape == (len(a.links["from_id"]), 6)
+
+
+@pytest.mark.parametrize("key, value", [("s_max", 0.0), ("correction_rate", 1.5), ("relaxation_loops", -1),
+                                        ("relaxation_loops", 2.5), ("mu_p", -1.0), ("mu_v", float("nan")),
+                                        ("normalise_by_links", 1)])
+def test_bad_parameters_name_the_key(key, value):
+    with pytest.raises(ParameterError, match=key):
+        params_from_mapping(ExperienceMapParams, {key: value}, "cfg.toml [experience_map]")
+
+
+def test_unknown_key_and_bad_inputs():
+    with pytest.raises(ParameterError, match="s_maxx"):
+        ExperienceMapParams.from_mapping({"s_maxx": 1.0}, "cfg.toml")
+    em = ExperienceMap((10, 10, 10, 36))
+    for args in [([0, 0], 0.0, [0, 0, 0, 0], 0), ([0, 0, 0], 0.0, [0, 0, 0], 0),
+                 ([0, 0, math.nan], 0.0, [0, 0, 0, 0], 0), ([0, 0, 0], 0.0, [0, 0, 0, 0], -1)]:
+        with pytest.raises(MemslamError) as info:
+            em.update(*args)
+        assert "\n" not in str(info.value)
+    with pytest.raises(ParameterError, match="grid_shape_cells"):
+        ExperienceMap((10, 0, 10))
