@@ -273,13 +273,16 @@ class MLIFPopulation:
 
     def _current(self, current_a: ArrayLike) -> NDArray[np.float64]:
         i = np.asarray(current_a, dtype=np.float64)
-        try:
-            i = np.broadcast_to(i, self.shape).ravel()
-        except ValueError:
-            raise StimulusError(f"current of shape {i.shape} does not match population shape {self.shape}") from None
-        if not np.all(np.isfinite(i)):
+        if i.shape != self.shape:
+            try:
+                i = np.broadcast_to(i, self.shape)
+            except ValueError:
+                raise StimulusError(f"current of shape {i.shape} does not match population shape {self.shape}") from None
+        i = np.ascontiguousarray(i).ravel()
+        # one reduction instead of an elementwise test: any NaN or inf makes the sum non-finite
+        if not math.isfinite(float(np.add.reduce(i))):
             raise StimulusError("current contains non-finite values")
-        return np.ascontiguousarray(i)
+        return i
 
     def step(self, current_a: ArrayLike, spike_log: list | None = None) -> NDArray[np.bool_]:
         """Advance one step of ``neuron.dt_s`` with ``current_a`` (A) held constant.
