@@ -50,15 +50,20 @@ def test_square_loop_closes_and_relaxation_reduces_map_error():
     # same biased flight: without relaxation, and with 20 loops per update plus 3000 more
     raw, truth = _fly_square(ExperienceMapParams(relaxation_loops=0))
     relaxed, truth2 = _fly_square(ExperienceMapParams(relaxation_loops=20), extra_loops=3000)
+    online, _ = _fly_square(ExperienceMapParams(relaxation_loops=20))
     before, after = _rmse(raw, truth), _rmse(relaxed, truth2)
+    after_online = _rmse(online, truth)
     print(f"square 10 m, odometry scale 1.02, yaw +5%: {relaxed.n_experiences} experiences, "
-          f"{relaxed.loop_closures} loop closure(s), RMSE {before:.3f} m -> {after:.3f} m")
+          f"{relaxed.loop_closures} loop closure(s), RMSE {before:.3f} m -> {after_online:.3f} m "
+          f"(20 loops per update) -> {after:.3f} m (3000 more)")
     assert relaxed.loop_closures == 1 and raw.loop_closures == 1
     assert relaxed.n_experiences == truth2.shape[0] == 84   # 80 places + 4 turns, the rest revisited
     # the bias must matter (else the test proves nothing): 18 deg of heading error
     assert before > 0.5
     # measured 0.98 -> 0.18 m; half is a margin for small changes of the update order
     assert after < 0.5 * before
+    # the 7 updates after the closure (20 loops each) already help: measured 0.98 -> 0.78 m
+    assert after_online < 0.9 * before
     # the anchored launch experience stays where it is
     np.testing.assert_array_equal(relaxed.positions_xyz_m[0], [0.0, 0.0, 0.0])
 
