@@ -162,3 +162,19 @@ def test_unknown_key_and_bad_inputs():
         assert "\n" not in str(info.value)
     with pytest.raises(ParameterError, match="grid_shape_cells"):
         ExperienceMap((10, 0, 10))
+
+
+def test_params_round_trip_through_toml(tmp_path):
+    from hwsim.params import load_params, save_params
+
+    p = ExperienceMapParams(mu_p=0.5, s_max=2.0, relaxation_loops=7, normalise_by_links=False)
+    assert load_params(ExperienceMapParams, save_params(p, tmp_path / "c.toml", "experience_map"),
+                       "experience_map") == p
+
+
+def test_literal_eq31_also_relaxes_with_a_small_rate():
+    # eq. (31) without the division by the links: stable for alpha * 2 * max links < 2,
+    # here at most 3 links per experience, so alpha = 0.2 is safe
+    raw, truth = _fly_square(ExperienceMapParams(relaxation_loops=0))
+    lit, _ = _fly_square(ExperienceMapParams(normalise_by_links=False, correction_rate=0.2), extra_loops=3000)
+    assert _rmse(lit, truth) < 0.5 * _rmse(raw, truth)

@@ -151,3 +151,10 @@ def test_t4_launch_area_at_the_end():
     assert lv.observe(ds[0].image)[:3] == (0, False, 0.0)
     assert end_ids.size == 1    # the hover at the end is recognised as one place
     assert np.all(np.linalg.norm(pos[created_at[end_ids]][:, :2] - pos[0, :2], axis=1) < 1.0)
+
+
+def test_params_round_trip_through_toml(tmp_path):
+    from hwsim.params import load_params, save_params
+
+    p = LocalViewParams(profile_width_px=80, shift_range_px=6, new_template_threshold=0.02, activity_decay=0.9)
+    assert load_params(LocalViewParams, save_params(p, tmp_path / "c.toml", "local_view"), "local_view") == p
