@@ -11,6 +11,7 @@ grid, 1 ms reads at 0.1 V (memristive-paper), the worst column mapped to 80 uA.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 
 import numpy as np
@@ -42,6 +43,15 @@ def compare(n: int, duration_s: float, options: SpiceOptions) -> None:
           f"{sum(s.size for s in ref.spike_times_s)} SPICE / {sum(s.size for s in beh.spike_times_s)} behavioural "
           f"(same per column: {same}), max |dt| {max(dts) * 1e3 if dts else float('nan'):.4f} ms; "
           f"energy {ref.total_j:.4g} J vs {beh.total_j:.4g} J ({abs(beh.total_j / ref.total_j - 1):.2e})", flush=True)
+    # conditioning: how far do the behavioural spikes move for a current change the size of
+    # the measured error? A membrane that creeps up to V_th turns a tiny current error
+    # into a large time shift; that is physics, not a model difference.
+    nudged = simulate_tile_behavioural(gp, gm, counts, drive=dataclasses.replace(drive, gain=drive.gain * (1 + err_i)))
+    shifts = [(j, np.abs(a - b).max()) for j, (a, b) in enumerate(zip(beh.spike_times_s, nudged.spike_times_s))
+              if a.size == b.size and a.size]
+    j_worst, worst = max(shifts, key=lambda x: x[1]) if shifts else (-1, float("nan"))
+    print(f"  conditioning: a {err_i:.1e} relative current change moves behavioural spikes by up to "
+          f"{worst * 1e3:.4f} ms (column {j_worst})", flush=True)
 
 
 def main() -> None:
