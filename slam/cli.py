@@ -80,10 +80,61 @@ def _add_simulate(subparsers) -> None:
     p.set_defaults(func=_cmd_simulate)
 
 
+def _cmd_run(args: argparse.Namespace) -> int:
+    """``slam run``: Rat-SLAM on a simulated flight or a dataset folder; write the outputs."""
+    from .datasets import load_dataset, simulate
+    from .errors import InputError
+    from .ratslam import RatSlamConfig, load_run_config, run_ratslam, write_run
+
+    if args.seed < 0:
+        raise InputError(f"--seed must be >= 0, got {args.seed}")
+    out = Path(args.out)
+    if out.is_dir() and any(out.iterdir()) and not args.force:
+        raise InputError(f"{out}: folder exists and is not empty (use --force to replace it)")
+    if not (out.parent if str(out.parent) else Path(".")).is_dir():
+        raise InputError(f"{out}: folder {out.parent} does not exist")
+    config = load_run_config(args.config) if args.config else RatSlamConfig()
+    progress = not args.no_progress
+    if args.dataset:
+        ds = load_dataset(args.dataset, progress=progress)
+    else:
+        if not args.trajectory:
+            raise InputError("give --trajectory T1..T6|FILE or --dataset DIR")
+        ds = simulate(args.trajectory, args.seed, progress=progress)
+    result = run_ratslam(ds, config, progress=progress)
+    write_run(result, out, overwrite=args.force, plot=not args.no_plot)
+    m = result.metrics
+    print(f"{m['trajectory']}: {m['frames']} frames, {m['flight_time_s']:.1f} s of flight in "
+          f"{m['wall_time_s']:.1f} s ({m['real_time_factor']:.2f}x real time)")
+    print(f"  RMSE {m['rmse_m']:.3f} m (odometry {m['odometry_rmse_m']:.3f} m), "
+          f"{m['experiences']} experiences, {m['loop_closures']} loop closures, {m['spikes']} spikes")
+    print(f"wrote {out}")
+    return 0
+
+
+def _add_run(subparsers) -> None:
+    p = subparsers.add_parser(
+        "run", help="4-DoF Rat-SLAM on the memristive pose cells; write estimate, metrics, counters",
+        description="Run the Rat-SLAM (local view, two PC-MLIF networks, experience map) on a "
+                    "simulated flight or a dataset folder and write estimate.tum, groundtruth.tum, "
+                    "odometry.tum, experience_map.csv, metrics.json, counters.json, trajectory.png.")
+    p.add_argument("--trajectory", "-t", metavar="NAME|FILE", help="T1..T6, or a TUM/EuRoC ground-truth file")
+    p.add_argument("--dataset", "-d", metavar="DIR", help="a dataset folder written by `slam simulate`")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the simulated flight; default 0")
+    p.add_argument("--config", "-c", metavar="TOML", help="[ratslam] [pose_cells_xyz] [pose_cells_yaw] "
+                   "[local_view] [experience_map] tables")
+    p.add_argument("--out", "-o", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--force", action="store_true", help="replace an existing output folder")
+    p.add_argument("--no-plot", action="store_true", help="skip trajectory.png")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.set_defaults(func=_cmd_run)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="slam", description="memslam: simulated flights and Rat-SLAM")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     _add_simulate(sub)
+    _add_run(sub)
     return parser
 
 

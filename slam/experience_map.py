@@ -66,6 +66,11 @@ class ExperienceMapParams:
         but turns and slides as a whole by the mean of the closure error, which an
         unaligned RMSE (eq. 32) counts in full. False relaxes every experience, as
         OpenRatSLAM does.
+    max_match_distance_m : an experience is a candidate only within this distance (m)
+        of the current estimate. Not in the paper: in a repetitive world with wrapping
+        pose cells, view and packet agree at places tens of metres apart (T1 closed 7
+        false loops without it, RMSE 24.7 m against 0.42 m for odometry); the odometry's
+        own drift on the paper's flights is well under this gate. ``inf`` is the paper.
     """
 
     mu_p: float = 1.0
@@ -75,6 +80,7 @@ class ExperienceMapParams:
     relaxation_loops: int = 20
     normalise_by_links: bool = True
     anchor_first_experience: bool = True
+    max_match_distance_m: float = 2.0
 
     def __post_init__(self) -> None:
         name = type(self).__name__
@@ -84,11 +90,14 @@ class ExperienceMapParams:
                 if not isinstance(value, bool):
                     raise ParameterError(f"{name}.{f.name}: expected true or false, got {value!r}")
                 continue
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+                    math.isfinite(value) or (f.name == "max_match_distance_m" and value == math.inf)):
                 raise ParameterError(f"{name}.{f.name}: expected a finite number, got {value!r}")
         for key in ("mu_p", "mu_v"):
             if not getattr(self, key) >= 0:
                 raise ParameterError(f"{name}.{key}: must be >= 0, got {getattr(self, key)!r}")
+        if not self.max_match_distance_m > 0:
+            raise ParameterError(f"{name}.max_match_distance_m: must be > 0, got {self.max_match_distance_m!r}")
         if not self.s_max > 0:
             raise ParameterError(f"{name}.s_max: must be > 0, got {self.s_max!r}")
         if not 0 < self.correction_rate < 1:
@@ -297,6 +306,10 @@ class ExperienceMap:
         n = self._n
         score = (p.mu_p * torus_distance_cells(self._pc[:n], pc[None, :], self.grid_shape_cells)   # eq. (28)
                  + p.mu_v * (self._view[:n] != view_id))
+        if math.isfinite(p.max_match_distance_m):
+            here, _ = self.current_pose()
+            far = np.linalg.norm(self._xyz[:n] - here[None, :], axis=1) > p.max_match_distance_m
+            score = np.where(far, np.inf, score)
         best = int(np.argmin(score))
         best_score = float(score[best])
         created = closure = False

@@ -85,7 +85,7 @@ class PoseCellParams:
     global_inh_a_per_spike: float = 0.75e-6
     bias_a: float = 1.0e-6
     target_spikes: float = 50.0
-    gain_tau_s: float = 0.5
+    gain_tau_s: float = 5.0
     view_current_a: float = 60e-6
     hebb_rate: float = 1.0
     router_reset_cells: float = 3.0
@@ -229,6 +229,11 @@ class PoseCellNetwork:
         if injecting:
             cells = self.links.cells[view_id]
             current[cells] += p.view_current_a * view_activity * self.links.strength[view_id]
+        # the column circuit only sources current: inhibition lowers excitation down to
+        # zero, never below (RatSLAM clips negative activity, ERRATA.md on eqs. 20-21); a
+        # negative drive would pull every membrane outside the packet to -I M and burn
+        # V^2/M in all of their memristors
+        np.maximum(current, 0.0, out=current)
         spikes = self.pop.step(current.reshape(p.shape))
         self.spikes = spikes
         self.frame_counts += spikes

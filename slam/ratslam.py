@@ -1,0 +1,284 @@
+"""The 4-DoF Rat-SLAM loop on memristive hardware, and the plain odometry it must beat.
+
+Per camera frame (DESIGN.md, data flow):
+
+1. local view: the frame's template and view-cell activity (eq. 13);
+2. pose cells: frame_period / dt neuron steps of both PC-MLIF networks, the (x', y', z')
+   network driven by the linear velocity rotated by the decoded heading, the
+   (x', y', theta') network by the same planar velocity and the yaw rate (eq. 23); a
+   familiar view injects current through its Hebbian links, a new view is linked to the
+   frame's packets (eq. 26);
+3. experience map: the odometry of the frame, the packets' positions and the view decide
+   between a new experience, a link and a loop closure; relaxation (eqs. 27-31);
+4. the estimate is the current experience plus the odometry since it.
+
+The estimate starts at the launch pose of the ground truth (known by definition), so the
+RMSE of eq. (32) needs no alignment.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hwsim.energy import RunCounters, network_counters
+from hwsim.errors import ParameterError
+from hwsim.params import params_from_mapping
+
+from .datasets import Dataset
+from .experience_map import ExperienceMap, ExperienceMapParams
+from .local_view import LocalView, LocalViewParams
+from .pose_cells import PoseCellNetwork, PoseCellParams
+from .sensors import integrate_odometry
+
+__all__ = ["RatSlamParams", "RatSlamConfig", "RunResult", "RatSlam", "run_ratslam", "rmse_m",
+           "config_from_mapping"]
+
+
+@dataclass(frozen=True)
+class RatSlamParams:
+    """The loop's own settings.
+
+    Attributes
+    ----------
+    cell_size_m : edge of a pose cell in x', y', z' (m); the torus wraps every
+        shape x cell_size (the experience map tells the laps apart).
+    inject_familiar_views : inject a familiar view's links into the pose cells (eq. 26).
+    inject_min_age_templates : only templates older than this many newer templates inject:
+        the template of the place just left is familiar too, and injecting it would pin
+        the packet against path integration.
+    """
+
+    cell_size_m: float = 1.0
+    inject_familiar_views: bool = True
+    inject_min_age_templates: int = 10
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.cell_size_m, (int, float)) and math.isfinite(self.cell_size_m)
+                and self.cell_size_m > 0):
+            raise ParameterError(f"RatSlamParams.cell_size_m: must be > 0, got {self.cell_size_m!r}")
+        if not isinstance(self.inject_familiar_views, bool):
+            raise ParameterError("RatSlamParams.inject_familiar_views: expected true or false")
+        a = self.inject_min_age_templates
+        if isinstance(a, bool) or not isinstance(a, int) or a < 0:
+            raise ParameterError(f"RatSlamParams.inject_min_age_templates: must be an integer >= 0, got {a!r}")
+
+
+@dataclass(frozen=True)
+class RatSlamConfig:
+    """Everything a run is configured by, one TOML table each."""
+
+    ratslam: RatSlamParams = field(default_factory=RatSlamParams)
+    pose_cells_xyz: PoseCellParams = field(default_factory=PoseCellParams)
+    pose_cells_yaw: PoseCellParams = field(default_factory=lambda: PoseCellParams(shape=(24, 24, 36)))
+    local_view: LocalViewParams = field(default_factory=LocalViewParams)
+    experience_map: ExperienceMapParams = field(default_factory=ExperienceMapParams)
+
+
+_TABLES = {"ratslam": RatSlamParams, "pose_cells_xyz": PoseCellParams, "pose_cells_yaw": PoseCellParams,
+           "local_view": LocalViewParams, "experience_map": ExperienceMapParams}
+
+
+def config_from_mapping(data: Mapping[str, Any], source: str = "config") -> RatSlamConfig:
+    """A :class:`RatSlamConfig` from parsed TOML; unknown tables and keys are named."""
+    unknown = sorted(set(data) - set(_TABLES))
+    if unknown:
+        raise ParameterError(f"{source}: unknown table [{unknown[0]}] (known: {', '.join(sorted(_TABLES))})")
+    default = RatSlamConfig()
+    kw = {}
+    for name, cls in _TABLES.items():
+        if name in data:
+            base = {f: getattr(getattr(default, name), f) for f in cls.__dataclass_fields__}
+            table = data[name]
+            if not isinstance(table, Mapping):
+                raise ParameterError(f"{source}: [{name}] must be a table")
+            merged = {**base, **table}  # unknown keys stay unknown and are named
+            kw[name] = params_from_mapping(cls, merged, f"{source} [{name}]")
+    return RatSlamConfig(**kw)
+
+
+def rmse_m(gt_xyz_m: NDArray, est_xyz_m: NDArray) -> float:
+    """eq. (32): sqrt(mean |GT_i - EP_i|^2) over the estimates, no alignment."""
+    d = np.asarray(gt_xyz_m, dtype=np.float64) - np.asarray(est_xyz_m, dtype=np.float64)
+    return float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
+
+
+@dataclass
+class RunResult:
+    t_s: NDArray[np.float64]
+    estimate_xyz_m: NDArray[np.float64]
+    estimate_yaw_rad: NDArray[np.float64]
+    odometry_xyz_m: NDArray[np.float64]
+    odometry_yaw_rad: NDArray[np.float64]
+    groundtruth_xyz_m: NDArray[np.float64]
+    groundtruth_yaw_rad: NDArray[np.float64]
+    experience_map: ExperienceMap
+    counters: RunCounters
+    metrics: dict[str, Any]
+    timing_s: dict[str, float]
+
+
+class RatSlam:
+    """The loop's state: local view, two pose-cell networks, the experience map."""
+
+    def __init__(self, config: RatSlamConfig | None = None, start_xyz_m=(0.0, 0.0, 0.0),
+                 start_yaw_rad: float = 0.0) -> None:
+        self.config = cfg = config if config is not None else RatSlamConfig()
+        self.local_view = LocalView(cfg.local_view)
+        self.net_xyz = PoseCellNetwork(cfg.pose_cells_xyz)
+        self.net_yaw = PoseCellNetwork(cfg.pose_cells_yaw)
+        self.dt_s = self.net_xyz.neuron.dt_s
+        self.n_theta = cfg.pose_cells_yaw.shape[2]
+        c_xyz = np.array(cfg.pose_cells_xyz.shape) / 2.0
+        c_yaw = np.array(cfg.pose_cells_yaw.shape) / 2.0
+        c_yaw[2] = 0.0
+        # the packets start in the middle of the x'y'(z') grids, heading cell 0 = launch yaw
+        self.net_xyz.inject_packet(c_xyz, 2.0)
+        self.net_yaw.inject_packet(c_yaw, 2.0)
+        self.start_yaw_rad = float(start_yaw_rad)
+        grid = list(cfg.pose_cells_xyz.shape) + [self.n_theta]
+        self.em = ExperienceMap(grid, cfg.experience_map, start_xyz_m=start_xyz_m, start_yaw_rad=start_yaw_rad)
+        self.steps = 0
+        # settle the packets before the first frame (200 ms of neuron time, counted)
+        for net in (self.net_xyz, self.net_yaw):
+            net.start_frame()
+            for _ in range(200):
+                net.step((0.0, 0.0, 0.0))
+            net.end_frame()
+        self.steps = 200
+
+    def heading_rad(self) -> float:
+        """Heading decoded from the (x', y', theta') network (launch yaw at cell 0)."""
+        return self.start_yaw_rad + self.net_yaw.pose_cells()[2] * 2.0 * math.pi / self.n_theta
+
+    def process_frame(self, image: NDArray[np.uint8], velocity_body_m_s: NDArray, yaw_rate_rad_s: float,
+                      frame_period_s: float, timing: dict[str, float] | None = None):
+        """One camera frame; returns ((x, y, z), yaw) of the estimate."""
+        cfg = self.config
+        t0 = time.perf_counter()
+        view = self.local_view.observe(image)
+        t1 = time.perf_counter()
+        n_steps = max(int(round(frame_period_s / self.dt_s)), 0)
+        v = np.asarray(velocity_body_m_s, dtype=np.float64)
+        age = self.local_view.n_templates - 1 - view.template_id
+        inject = (cfg.ratslam.inject_familiar_views and not view.is_new
+                  and age >= cfg.ratslam.inject_min_age_templates)
+        vid = view.template_id if inject else None
+        act = float(view.activity[view.template_id]) if inject else 0.0
+        k_cells = self.dt_s / cfg.ratslam.cell_size_m  # eq. (23): k = dt / cell size
+        k_theta = self.dt_s * self.n_theta / (2.0 * math.pi)
+        self.net_xyz.start_frame()
+        self.net_yaw.start_frame()
+        for _ in range(n_steps):
+            yaw = self.heading_rad()
+            c, s = math.cos(yaw), math.sin(yaw)
+            vx, vy = c * v[0] - s * v[1], s * v[0] + c * v[1]
+            self.net_xyz.step((vx * k_cells, vy * k_cells, v[2] * k_cells), vid, act)
+            self.net_yaw.step((vx * k_cells, vy * k_cells, yaw_rate_rad_s * k_theta), vid, act)
+        self.steps += n_steps
+        self.net_xyz.end_frame()
+        self.net_yaw.end_frame()
+        if view.is_new:
+            self.net_xyz.learn_view(view.template_id)
+            self.net_yaw.learn_view(view.template_id)
+        t2 = time.perf_counter()
+        pc = np.concatenate([self.net_xyz.pose_cells(), self.net_yaw.pose_cells()[2:3]])
+        self.em.update(v * frame_period_s, yaw_rate_rad_s * frame_period_s, pc, view.template_id)
+        pose = self.em.current_pose()
+        t3 = time.perf_counter()
+        if timing is not None:
+            timing["view_match"] = timing.get("view_match", 0.0) + t1 - t0
+            timing["pose_cells"] = timing.get("pose_cells", 0.0) + t2 - t1
+            timing["experience_map"] = timing.get("experience_map", 0.0) + t3 - t2
+        return pose
+
+
+def run_ratslam(dataset: Dataset, config: RatSlamConfig | None = None, progress: bool = False) -> RunResult:
+    """Run the loop over a dataset; returns the estimate, the odometry reference and the counters."""
+    t_wall = time.perf_counter()
+    gt_xyz, gt_yaw = dataset.position_xyz_m, dataset.yaw_rad
+    slam = RatSlam(config, start_xyz_m=gt_xyz[0], start_yaw_rad=float(gt_yaw[0]))
+    n = len(dataset)
+    t = dataset.t_s
+    est_xyz = np.empty((n, 3))
+    est_yaw = np.empty(n)
+    timing: dict[str, float] = {}
+    frames = range(n)
+    if progress:
+        from tqdm import tqdm
+
+        frames = tqdm(frames, desc=f"slam {dataset.name}", unit="frame", leave=False)
+    for i in frames:
+        period = float(t[i + 1] - t[i]) if i + 1 < n else 0.0
+        (xyz, yaw) = slam.process_frame(dataset.frames[i], dataset.velocity_body_m_s[i],
+                                         float(dataset.yaw_rate_rad_s[i]), period, timing)
+        est_xyz[i], est_yaw[i] = xyz, yaw
+    odo_xyz, odo_yaw = integrate_odometry(dataset.odometry, gt_xyz[0], float(gt_yaw[0]))
+    wall = time.perf_counter() - t_wall
+    flight = float(t[-1] - t[0]) if n > 1 else 0.0
+    duration = max(slam.steps * slam.dt_s, slam.dt_s)
+    counters = RunCounters(duration_s=duration, networks={
+        "pose_cells_xyz": network_counters(slam.net_xyz.crossbar, slam.net_xyz.pop),
+        "pose_cells_yaw": network_counters(slam.net_yaw.crossbar, slam.net_yaw.pop)})
+    metrics = {
+        "trajectory": dataset.name,
+        "rmse_m": rmse_m(gt_xyz, est_xyz),
+        "odometry_rmse_m": rmse_m(gt_xyz, odo_xyz),
+        "loop_closures": int(slam.em.loop_closures),
+        "experiences": int(slam.em.n_experiences),
+        "view_templates": int(slam.local_view.n_templates),
+        "frames": int(n),
+        "flight_time_s": flight,
+        "wall_time_s": wall,
+        "real_time_factor": flight / wall if wall > 0 else math.inf,
+        "neuron_steps": int(slam.steps),  # per network, including the 200 settling steps
+        "spikes": int(slam.net_xyz.spike_total + slam.net_yaw.spike_total),
+    }
+    return RunResult(t, est_xyz, est_yaw, odo_xyz, odo_yaw, gt_xyz, gt_yaw, slam.em, counters, metrics, timing)
+
+
+def write_run(result: RunResult, out_dir, overwrite: bool = False, plot: bool = True):
+    """Write a run's outputs into ``out_dir`` atomically (a temporary folder renamed into place).
+
+    estimate.tum, groundtruth.tum, odometry.tum (so ``evo_ape tum groundtruth.tum
+    estimate.tum`` works), experience_map.csv, experience_links.csv, metrics.json,
+    counters.json (what ``hwsim report`` reads) and trajectory.png.
+    """
+    import json
+    from pathlib import Path
+
+    from hwsim.energy import save_counters
+    from hwsim.io import atomic_write_text
+
+    from .datasets import _atomic_dir, plot_trajectory
+    from .trajectories import write_tum
+
+    out = Path(out_dir)
+    with _atomic_dir(out, overwrite) as tmp:
+        write_tum(tmp / "estimate.tum", result.t_s, result.estimate_xyz_m, result.estimate_yaw_rad)
+        write_tum(tmp / "groundtruth.tum", result.t_s, result.groundtruth_xyz_m, result.groundtruth_yaw_rad)
+        write_tum(tmp / "odometry.tum", result.t_s, result.odometry_xyz_m, result.odometry_yaw_rad)
+        result.experience_map.to_csv(tmp / "experience_map.csv")
+        result.experience_map.links_to_csv(tmp / "experience_links.csv")
+        metrics = dict(result.metrics, time_per_frame_s={k: v / max(result.metrics["frames"], 1)
+                                                         for k, v in result.timing_s.items()})
+        atomic_write_text(tmp / "metrics.json", json.dumps(metrics, indent=1) + "\n")
+        save_counters(tmp / "counters.json", result.counters)
+        if plot:
+            plot_trajectory(tmp / "trajectory.png", result.groundtruth_xyz_m,
+                            title=f"{result.metrics['trajectory']}: RMSE {result.metrics['rmse_m']:.2f} m "
+                                  f"(odometry {result.metrics['odometry_rmse_m']:.2f} m)",
+                            estimate_xyz_m=result.estimate_xyz_m)
+    return out
+
+
+def load_run_config(path) -> RatSlamConfig:
+    """A :class:`RatSlamConfig` from a TOML file (tables as in :data:`_TABLES`)."""
+    from hwsim.params import load_toml_table
+
+    return config_from_mapping(load_toml_table(path), str(path))
