@@ -8,7 +8,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.memslam-installed
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: demo test test-quick system venv figures report bench clean
+.PHONY: demo test test-quick system venv figures report bench evaluate clean
 
 system:
 	@missing=""; \
@@ -29,9 +29,13 @@ $(STAMP): pyproject.toml | system
 
 venv: system $(STAMP)
 
+# the main job on the built-in default: the device check, then Rat-SLAM on T1 and its power
 demo: venv
 	$(VENV)/bin/hwsim validate --quick
-	$(VENV)/bin/hwsim figures --out reports/figures
+	mkdir -p out
+	$(VENV)/bin/slam run --trajectory T1 --seed 0 --out out/demo-T1 --force
+	$(VENV)/bin/hwsim report --counters out/demo-T1/counters.json \
+	  --profile memristive-paper --profile memristive-scaled --profile digital-loihi
 
 test: venv
 	$(PY) -m pytest -q
@@ -45,6 +49,11 @@ figures report: venv
 bench: venv
 	$(PY) benchmarks/bench_neuron.py
 	$(PY) benchmarks/bench_spice.py
+	$(PY) benchmarks/bench_render.py
+	$(PY) benchmarks/bench_slam.py
+
+evaluate: venv
+	$(PY) benchmarks/evaluate_slam.py --out reports/slam
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache
