@@ -325,8 +325,15 @@ class ExperienceMap:
                 self._add_link(self._current, best)
                 self.loop_closures += 1
                 closure = True
+                self._acc_xyz, self._acc_yaw = np.zeros(3), 0.0  # the closure snaps the estimate
+            else:
+                # moving along a known link (hovering, turning on the spot) keeps the odometry:
+                # re-express it from the new experience instead of snapping onto it, or the
+                # estimate loses every turn smaller than a pose cell (T4's corners: 90 deg lost)
+                here_xyz, here_yaw = self.current_pose()
+                self._acc_xyz = _rotate_z(here_xyz - self._xyz[best], np.float64(-self._yaw[best]))
+                self._acc_yaw = float(wrap_angle_rad(here_yaw - self._yaw[best]))
             self._current = best
-            self._acc_xyz, self._acc_yaw = np.zeros(3), 0.0
         if self.loop_closures:
             # without a cycle every link is satisfied by construction: nothing to relax
             self.relax(p.relaxation_loops)

@@ -49,13 +49,17 @@ class RatSlamParams:
     cell_size_m : edge of a pose cell in x', y', z' (m); the torus wraps every
         shape x cell_size (the experience map tells the laps apart).
     inject_familiar_views : inject a familiar view's links into the pose cells (eq. 26).
+        Off by default: in the default (repetitive) world most frames match some older
+        template, and the injection then pins the packets where those templates were
+        learnt (measured on T4: the heading network stayed at the launch heading through
+        three 90 degree turns). The experience map still uses the views.
     inject_min_age_templates : only templates older than this many newer templates inject:
         the template of the place just left is familiar too, and injecting it would pin
         the packet against path integration.
     """
 
     cell_size_m: float = 1.0
-    inject_familiar_views: bool = True
+    inject_familiar_views: bool = False
     inject_min_age_templates: int = 10
 
     def __post_init__(self) -> None:

@@ -57,7 +57,10 @@ def test_square_loop_closes_and_relaxation_reduces_map_error():
           f"{relaxed.loop_closures} loop closure(s), RMSE {before:.3f} m -> {after_online:.3f} m "
           f"(20 loops per update) -> {after:.3f} m (3000 more)")
     assert relaxed.loop_closures == 1 and raw.loop_closures == 1
-    assert relaxed.n_experiences == truth2.shape[0] == 84   # 80 places + 4 turns, the rest revisited
+    # 80 places + 4 turns, the rest revisited; 2 more since moving along a known link keeps
+    # the odometry instead of snapping onto the experience (so two revisited places are
+    # first seen a little off and made anew)
+    assert relaxed.n_experiences == truth2.shape[0] == 86
     # the bias must matter (else the test proves nothing): 18 deg of heading error
     assert before > 0.5
     # measured 0.98 -> 0.18 m; half is a margin for small changes of the update order
