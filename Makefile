@@ -49,8 +49,11 @@ figures report: venv
 bench: venv
 	$(PY) benchmarks/bench_neuron.py
 	$(PY) benchmarks/bench_spice.py
+	$(PY) benchmarks/bench_crossbar.py
+	$(PY) benchmarks/bench_energy.py
 	$(PY) benchmarks/bench_render.py
 	$(PY) benchmarks/bench_slam.py
+	$(PY) benchmarks/bench_tile_spice.py --sizes 8 16   # 32x32 takes about 15 min: --sizes 32
 
 evaluate: venv
 	$(PY) benchmarks/evaluate_slam.py --out reports/slam
