@@ -9,7 +9,6 @@ from pathlib import Path
 
 import numpy as np
 
-from hwsim.errors import MemslamError
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
@@ -139,16 +138,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if args.command is None:
-        parser.print_help()
-        return 0
-    try:
-        return int(args.func(args) or 0)
-    except MemslamError as exc:
-        print(f"slam: error: {exc}", file=sys.stderr)
-        return 2
+    from hwsim.cli import run
+
+    return run(build_parser(), argv)
 
 
 if __name__ == "__main__":

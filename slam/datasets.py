@@ -54,6 +54,7 @@ from hwsim.params import load_toml_table, params_from_mapping
 
 from .errors import InputError
 from .sensors import GpsParams, GpsSamples, ImuParams, ImuSamples, Odometry, SensorParams, simulate_sensors
+from .trajectories import _read_lines  # one reader of text files, one set of messages
 from .trajectories import (
     FlightParams,
     load_trajectory,
@@ -429,14 +430,7 @@ def _save_dataset(dataset: Dataset, out: Path, overwrite: bool, progress: bool) 
 
 def _read_csv(path: Path, header: list[str], min_rows: int = 0) -> tuple[np.ndarray, list[list[str]]]:
     """Numbers of a CSV with the given leading header; trailing text columns are returned as text."""
-    try:
-        lines = path.read_text(encoding="utf-8").splitlines()
-    except FileNotFoundError:
-        raise InputError(f"{path}: file not found") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a text file") from None
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    lines = _read_lines(path)
     if not lines or [h.strip() for h in lines[0].split(",")][:len(header)] != header:
         raise InputError(f"{path}:1: expected the header {','.join(header)}")
     n_cols = len(lines[0].split(","))
