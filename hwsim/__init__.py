@@ -4,8 +4,11 @@ Knows nothing of SLAM. Public API::
 
     from hwsim import MemristorParams, NeuronParams, MLIFPopulation, simulate_neuron
     from hwsim import spice            # the same neuron in ngspice
+    from hwsim import Crossbar, CrossbarConfig, energy_report, load_profile
 """
 
+from .crossbar import Crossbar, CrossbarConfig
+from .energy import energy_report, load_profile
 from .errors import MemslamError, ParameterError, SpiceError, StimulusError
 from .neuron import MLIFPopulation, NeuronTrace, StepEnergy, simulate_neuron
 from .params import MemristorParams, NeuronParams, load_params, save_params
@@ -19,6 +22,10 @@ __all__ = [
     "NeuronTrace",
     "StepEnergy",
     "simulate_neuron",
+    "Crossbar",
+    "CrossbarConfig",
+    "energy_report",
+    "load_profile",
     "load_params",
     "save_params",
     "MemslamError",
