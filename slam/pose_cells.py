@@ -161,6 +161,11 @@ class PoseCellNetwork:
         self.v_read_v = float(v_read_v)
         self._amps_per_siemens = 1.0 / self.crossbar.gain_s_per_weight  # A per S of G+ - G-
         self.n_cells = int(np.prod(p.shape))
+        self._n_f = np.array(p.shape, dtype=np.float64)
+        self._n_i = np.array(p.shape, dtype=np.int64)
+        # per-axis cos/sin tables of the cell angles, for the population vector
+        self._cos = [np.cos(2 * np.pi * np.arange(k) / k) for k in p.shape]
+        self._sin = [np.sin(2 * np.pi * np.arange(k) / k) for k in p.shape]
         self._idx = np.arange(self.n_cells).reshape(p.shape)
         self.spikes = np.zeros(p.shape, dtype=bool)
         self.frame_counts = np.zeros(p.shape, dtype=np.int32)
@@ -185,17 +190,17 @@ class PoseCellNetwork:
     # --- one neuron step --------------------------------------------------------------
     def _spike_centroid(self, rows: NDArray[np.int64]) -> NDArray[np.float64]:
         """Population vector of one step's spikes per axis (cells); NaN without spikes."""
-        n = np.array(self.params.shape, dtype=np.float64)
         if rows.size == 0:
             return np.full(3, np.nan)
-        coords = np.array(np.unravel_index(rows, self.params.shape), dtype=np.float64)
-        ang = 2.0 * np.pi * coords / n[:, None]
-        return (np.arctan2(np.sin(ang).sum(axis=1), np.cos(ang).sum(axis=1)) % (2 * np.pi)) * n / (2 * np.pi)
+        coords = np.unravel_index(rows, self.params.shape)
+        c = np.array([self._cos[ax][coords[ax]].sum() for ax in range(3)])
+        s = np.array([self._sin[ax][coords[ax]].sum() for ax in range(3)])
+        return (np.arctan2(s, c) % (2 * np.pi)) * self._n_f / (2 * np.pi)
 
     def step(self, displacement_cells, view_id: int | None = None, view_activity: float = 0.0) -> NDArray[np.bool_]:
         """Advance one dt with a commanded displacement (cells per step, 3 axes)."""
         p = self.params
-        n = np.array(p.shape, dtype=np.float64)
+        n = self._n_f
         rows = np.flatnonzero(self.spikes)
         # router (replaces eqs. 22-25, see the module doc): the expected packet position
         # advances by the commanded displacement; delivery is shifted one cell towards it
@@ -214,7 +219,7 @@ class PoseCellNetwork:
             shift = np.where(err > 0.5, 1, np.where(err < -0.5, -1, 0)).astype(np.int64)
             if shift.any():
                 coords = np.array(np.unravel_index(rows, p.shape))
-                coords = (coords + shift[:, None]) % np.array(p.shape)[:, None]
+                coords = (coords + shift[:, None]) % self._n_i[:, None]
                 rows = np.ravel_multi_index(tuple(coords), p.shape)
                 self.shift_events += int(np.abs(shift).sum())
         # eqs. (16), (18), (19): the crossbar read of the (shifted) spikes
@@ -224,7 +229,8 @@ class PoseCellNetwork:
         dt = self.neuron.dt_s
         self.gain += dt / p.gain_tau_s * (p.target_spikes - n_spk) / p.target_spikes
         self.gain = min(max(self.gain, 0.5), 2.0)
-        current = self.gain * current - p.global_inh_a_per_spike * n_spk + p.bias_a
+        current *= self.gain
+        current += p.bias_a - p.global_inh_a_per_spike * n_spk
         # eq. (26): view-cell injection
         if injecting:
             cells = self.links.cells[view_id]
@@ -238,7 +244,7 @@ class PoseCellNetwork:
         self.spikes = spikes
         self.frame_counts += spikes
         self.steps += 1
-        self.spike_total += int(spikes.sum())
+        self.spike_total += int(np.count_nonzero(spikes))
         return spikes
 
     # --- frame-level ------------------------------------------------------------------
