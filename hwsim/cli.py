@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 from .errors import MemslamError
-from .params import MemristorParams, NeuronParams, load_params
+from .params import MemristorParams, NeuronParams
 
 
 def _load_device(args: argparse.Namespace) -> tuple[NeuronParams, MemristorParams]:

@@ -279,7 +279,7 @@ def run_deck(deck: str, vectors: Iterable[str] | None = None) -> dict[str, NDArr
                 if any("error" in s.lower() for s in loaded):
                     raise SpiceError(f"ngspice refused the deck: {_failure_reason(loaded)}")
                 ng.run()
-            except (NgSpiceCommandError, NameError) as exc:
+            except (NgSpiceCommandError, NameError):
                 reason = _failure_reason(ng.stderr.splitlines() + ng.stdout.splitlines())
                 raise SpiceError(f"ngspice failed: {reason}") from None
             errors = ng.stderr.splitlines()

@@ -40,7 +40,7 @@ import shutil
 import sys
 import tempfile
 import tomllib
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Iterator, NamedTuple
 
@@ -58,7 +58,6 @@ from .trajectories import _read_lines  # one reader of text files, one set of me
 from .trajectories import (
     FlightParams,
     load_trajectory,
-    quat_xyzw_from_yaw,
     read_tum,
     wrap_angle_rad,
     write_tum,

@@ -10,7 +10,6 @@ import sys
 import numpy as np
 import pytest
 
-from slam.cli import main as slam_main
 from slam.datasets import simulate
 from slam.ratslam import RatSlamConfig, config_from_mapping, rmse_m, run_ratslam, write_run
 from slam.trajectories import write_tum
