@@ -16,19 +16,12 @@ import time
 
 import numpy as np
 
-from hwsim.crossbar import Crossbar, CrossbarConfig
 from hwsim.spice import SpiceOptions
-from hwsim.tile import TileDrive, auto_gain, random_spike_train, simulate_tile_behavioural, simulate_tile_spice, spike_steps
+from hwsim.tile import equivalence_case, simulate_tile_behavioural, simulate_tile_spice
 
 
 def compare(n: int, duration_s: float, options: SpiceOptions) -> None:
-    rng = np.random.default_rng(n)
-    w = rng.uniform(-1, 1, (n, n))
-    xb = Crossbar.from_weights(w, CrossbarConfig(tile_rows=n, tile_cols=n))
-    gp, gm = xb.tile_conductances(0)
-    drive = TileDrive(v_read_v=0.1, t_pulse_s=1e-3, dt_s=1e-3, gain=auto_gain(gp, gm, 0.1, target_a=80e-6))
-    t, r = random_spike_train(n, duration_s, 1e-3, 100.0, seed=n)
-    counts = spike_steps(t, r, n, int(round(duration_s / 1e-3)), 1e-3)
+    gp, gm, counts, drive = equivalence_case(n, duration_s, seed=n)
     t0 = time.perf_counter()
     beh = simulate_tile_behavioural(gp, gm, counts, drive=drive)
     t1 = time.perf_counter()

@@ -409,6 +409,25 @@ def simulate_tile_behavioural(gp_s: ArrayLike, gm_s: ArrayLike, counts: ArrayLik
                       read_j=read_j, neuron=pop.energy_total)
 
 
+def equivalence_case(n: int, duration_s: float, seed: int, target_a: float = 80e-6):
+    """The seeded n x n tile that the tests and ``benchmarks/bench_tile_spice.py`` compare.
+
+    Uniform(-1, 1) weights on the paper's devices, 100 Hz random row spikes on the 1 ms grid,
+    1 ms reads at 0.1 V, the worst column mapped to ``target_a`` (80 uA: under the reset
+    switch's 100 uA release current, so columns fire). Returns (gp_s, gm_s, counts, drive).
+    """
+    from .crossbar import Crossbar, CrossbarConfig
+
+    rng = np.random.default_rng(seed)
+    w = rng.uniform(-1, 1, (n, n))
+    xb = Crossbar.from_weights(w, CrossbarConfig(tile_rows=n, tile_cols=n))
+    gp, gm = xb.tile_conductances(0)
+    drive = TileDrive(v_read_v=0.1, t_pulse_s=1e-3, dt_s=1e-3, gain=auto_gain(gp, gm, 0.1, target_a=target_a))
+    t, r = random_spike_train(n, duration_s, 1e-3, 100.0, seed=seed)
+    counts = spike_steps(t, r, n, int(round(duration_s / 1e-3)), 1e-3)
+    return gp, gm, counts, drive
+
+
 def simulate_tile_spice(gp_s: ArrayLike, gm_s: ArrayLike, counts: ArrayLike, *, drive: TileDrive | None = None,
                         neuron: NeuronParams | None = None, memristor: MemristorParams | None = None,
                         options: SpiceOptions | None = None) -> TileResult:

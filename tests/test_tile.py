@@ -20,7 +20,7 @@ from hwsim.cli import main
 from hwsim.crossbar import Crossbar, CrossbarConfig
 from hwsim.errors import ParameterError, StimulusError
 from hwsim.params import MemristorParams
-from hwsim.tile import (TileDrive, auto_gain, check_text, random_spike_train, read_charge_c,
+from hwsim.tile import (TileDrive, auto_gain, check_text, equivalence_case, random_spike_train, read_charge_c,
                         read_spike_csv, simulate_tile_behavioural, simulate_tile_spice, spike_steps,
                         tile_deck)
 
@@ -297,14 +297,8 @@ def test_network_decks_run_in_batch_ngspice(capsys, tmp_path):
 # --- SPICE vs behavioural ------------------------------------------------------------------------
 
 def _equivalence(n, duration_s, seed, options=None):
-    rng = np.random.default_rng(seed)
-    w = rng.uniform(-1, 1, (n, n))
-    xb = Crossbar.from_weights(w, CrossbarConfig(tile_rows=n, tile_cols=n))
-    gp, gm = xb.tile_conductances(0)
     # the worst column at 80 uA, under the switch's 100 uA release current: columns fire
-    drive = TileDrive(v_read_v=0.1, t_pulse_s=1e-3, dt_s=1e-3, gain=auto_gain(gp, gm, 0.1, target_a=80e-6))
-    t, r = random_spike_train(n, duration_s, 1e-3, 100.0, seed=seed)
-    counts = spike_steps(t, r, n, int(round(duration_s / 1e-3)), 1e-3)
+    gp, gm, counts, drive = equivalence_case(n, duration_s, seed, target_a=80e-6)
     beh = simulate_tile_behavioural(gp, gm, counts, drive=drive)
     ref = simulate_tile_spice(gp, gm, counts, drive=drive, options=options)
     scale = np.abs(ref.column_current_a).max()
