@@ -71,6 +71,14 @@ class ExperienceMapParams:
         pose cells, view and packet agree at places tens of metres apart (T1 closed 7
         false loops without it, RMSE 24.7 m against 0.42 m for odometry); the odometry's
         own drift on the paper's flights is well under this gate. ``inf`` is the paper.
+    min_loop_length_m : a match closes a loop only when the drone has flown at least this
+        far (odometric path length) since the matched experience was made; a match to a
+        more recent one is moving along the map (the odometry is kept, no link). Not in
+        the paper: from high up the down camera's view changes slowly, so a frame matches
+        the template of a place 1-2 m back on the same pass (T5 and T6, seed 0: 34 and
+        10 such "closures", RMSE 5.8 and 4.6 m against 0.6 and 1.0 m for odometry). A
+        loop shorter than the paper's shortest return (T4, 84 m) is no loop; 10 m is
+        four times the match gate. 0 is the paper.
     """
 
     mu_p: float = 1.0
@@ -81,6 +89,7 @@ class ExperienceMapParams:
     normalise_by_links: bool = True
     anchor_first_experience: bool = True
     max_match_distance_m: float = 2.0
+    min_loop_length_m: float = 10.0
 
     def __post_init__(self) -> None:
         name = type(self).__name__
@@ -96,6 +105,8 @@ class ExperienceMapParams:
         for key in ("mu_p", "mu_v"):
             if not getattr(self, key) >= 0:
                 raise ParameterError(f"{name}.{key}: must be >= 0, got {getattr(self, key)!r}")
+        if not self.min_loop_length_m >= 0:
+            raise ParameterError(f"{name}.min_loop_length_m: must be >= 0, got {self.min_loop_length_m!r}")
         if not self.max_match_distance_m > 0:
             raise ParameterError(f"{name}.max_match_distance_m: must be > 0, got {self.max_match_distance_m!r}")
         if not self.s_max > 0:
@@ -163,13 +174,22 @@ class ExperienceMap:
         wrap-around distance; e.g. (n_x, n_y, n_z, n_theta), or the six axes of both networks.
     params : :class:`ExperienceMapParams`.
     start_xyz_m, start_yaw_rad : pose given to the first experience.
+    heading_axis : which axis of the centroid is the heading (theta'), if any; a
+        heading-free match (:meth:`match`) leaves it out.
     """
 
     def __init__(self, grid_shape_cells: Sequence[float], params: ExperienceMapParams = ExperienceMapParams(),
-                 start_xyz_m: Sequence[float] = (0.0, 0.0, 0.0), start_yaw_rad: float = 0.0) -> None:
+                 start_xyz_m: Sequence[float] = (0.0, 0.0, 0.0), start_yaw_rad: float = 0.0,
+                 heading_axis: int | None = None) -> None:
         shape = np.asarray(grid_shape_cells, dtype=np.float64).reshape(-1)
         if shape.size == 0 or not np.all(np.isfinite(shape)) or not np.all(shape > 0):
             raise ParameterError(f"ExperienceMap.grid_shape_cells: need sizes > 0, got {list(grid_shape_cells)}")
+        if heading_axis is not None and not (isinstance(heading_axis, int) and 0 <= heading_axis < shape.size
+                                             and shape.size > 1):
+            raise ParameterError(f"ExperienceMap.heading_axis: need an axis of the {shape.size} in grid_shape_cells, "
+                                 f"got {heading_axis!r}")
+        self.heading_axis = heading_axis
+        self._place_axes = np.array([k for k in range(shape.size) if k != heading_axis], dtype=np.intp)
         start = np.asarray(start_xyz_m, dtype=np.float64).reshape(-1)
         if start.shape != (3,) or not np.all(np.isfinite(start)) or not math.isfinite(start_yaw_rad):
             raise ParameterError(f"ExperienceMap.start_xyz_m: need 3 finite values, got {start_xyz_m!r}")
@@ -183,6 +203,8 @@ class ExperienceMap:
         self._yaw = np.empty(64)
         self._pc = np.empty((64, d))
         self._view = np.empty(64, dtype=np.int64)
+        self._path = np.empty(64)        # odometric path length flown when each was made (m)
+        self._path_m = 0.0
         self._m = 0
         self._from = np.empty(64, dtype=np.intp)
         self._to = np.empty(64, dtype=np.intp)
@@ -250,7 +272,9 @@ class ExperienceMap:
         n = self._n
         self._xyz, self._yaw = self._grow(self._xyz, n + 1), self._grow(self._yaw, n + 1)
         self._pc, self._view = self._grow(self._pc, n + 1), self._grow(self._view, n + 1)
+        self._path = self._grow(self._path, n + 1)
         self._xyz[n], self._yaw[n], self._pc[n], self._view[n] = xyz, wrap_angle_rad(yaw), pc, view_id
+        self._path[n] = self._path_m
         self._n = n + 1
         return n
 
@@ -265,36 +289,55 @@ class ExperienceMap:
 
     # --- the update --------------------------------------------------------------------
     def update(self, odometry_delta_xyz_m: Sequence[float], delta_yaw_rad: float,
-               pose_cell_centroid: Sequence[float], view_id: int) -> ExpUpdate:
-        """One frame: integrate odometry, score (eq. 28), create or move, relax (eq. 31).
+               pose_cell_centroid: Sequence[float], view_id: int, heading_free: bool = False) -> ExpUpdate:
+        """One frame: :meth:`integrate` the odometry, then :meth:`match` (eqs. 28-31)."""
+        self.integrate(odometry_delta_xyz_m, delta_yaw_rad)
+        return self.match(pose_cell_centroid, view_id, heading_free)
+
+    def integrate(self, odometry_delta_xyz_m: Sequence[float], delta_yaw_rad: float) -> None:
+        """Add one frame's odometry to the estimate (the current experience plus odometry).
 
         Parameters
         ----------
         odometry_delta_xyz_m : displacement over the frame in the level body frame at the
-            start of the frame (e.g. velocity_body_m_s * frame period), in m.
+            start of the frame (e.g. the mean body velocity over the frame times its
+            period), in m.
         delta_yaw_rad : yaw change over the frame, in rad.
-        pose_cell_centroid : centroid(s) of the pose-cell packet(s), in cells, one per axis
-            of ``grid_shape_cells``.
-        view_id : the view cell (template) of this frame.
         """
         delta = np.asarray(odometry_delta_xyz_m, dtype=np.float64).reshape(-1)
-        pc = np.asarray(pose_cell_centroid, dtype=np.float64).reshape(-1)
         if delta.shape != (3,) or not np.all(np.isfinite(delta)):
             raise InputError(f"experience map: odometry_delta_xyz_m must be 3 finite values, got {odometry_delta_xyz_m!r}")
         if not math.isfinite(delta_yaw_rad):
             raise InputError(f"experience map: delta_yaw_rad must be finite, got {delta_yaw_rad!r}")
+        # integrate in the frame of the current experience; the midpoint yaw makes a
+        # turn made while moving bend the step by half its angle
+        mid = np.float64(self._acc_yaw + 0.5 * delta_yaw_rad)
+        self._acc_xyz = self._acc_xyz + _rotate_z(delta, mid)
+        self._acc_yaw += float(delta_yaw_rad)
+        self._path_m += float(np.linalg.norm(delta))
+
+    def match(self, pose_cell_centroid: Sequence[float], view_id: int, heading_free: bool = False) -> ExpUpdate:
+        """Score the current (P, V) against every experience (eq. 28); create, move or close.
+
+        Parameters
+        ----------
+        pose_cell_centroid : centroid(s) of the pose-cell packet(s), in cells, one per axis
+            of ``grid_shape_cells``.
+        view_id : the view cell (template) of this frame.
+        heading_free : the view is heading-invariant (down templates): the heading axis
+            (``heading_axis``) is left out of |P_i - P_j|, and a loop closure corrects
+            the position only: the estimate keeps its heading, and the new link carries
+            the heading difference the map already has (a view that does not see heading
+            cannot correct it).
+        """
+        pc = np.asarray(pose_cell_centroid, dtype=np.float64).reshape(-1)
         if pc.shape != self.grid_shape_cells.shape or not np.all(np.isfinite(pc)):
             raise InputError(f"experience map: pose_cell_centroid must be {self.grid_shape_cells.size} finite "
                              f"values, got {pose_cell_centroid!r}")
         if isinstance(view_id, bool) or int(view_id) != view_id or view_id < 0:
             raise InputError(f"experience map: view_id must be an integer >= 0, got {view_id!r}")
         view_id = int(view_id)
-
-        # integrate in the frame of the current experience; the midpoint yaw makes a
-        # turn made while moving bend the step by half its angle
-        mid = np.float64(self._acc_yaw + 0.5 * delta_yaw_rad)
-        self._acc_xyz = self._acc_xyz + _rotate_z(delta, mid)
-        self._acc_yaw += float(delta_yaw_rad)
+        heading_free = bool(heading_free) and self.heading_axis is not None
 
         if self._n == 0:
             xyz, yaw = self.current_pose()
@@ -304,8 +347,9 @@ class ExperienceMap:
 
         p = self.params
         n = self._n
-        score = (p.mu_p * torus_distance_cells(self._pc[:n], pc[None, :], self.grid_shape_cells)   # eq. (28)
-                 + p.mu_v * (self._view[:n] != view_id))
+        axes = self._place_axes if heading_free else slice(None)
+        dist = torus_distance_cells(self._pc[:n, axes], pc[None, axes], self.grid_shape_cells[axes])
+        score = p.mu_p * dist + p.mu_v * (self._view[:n] != view_id)                        # eq. (28)
         if math.isfinite(p.max_match_distance_m):
             here, _ = self.current_pose()
             far = np.linalg.norm(self._xyz[:n] - here[None, :], axis=1) > p.max_match_distance_m
@@ -321,13 +365,23 @@ class ExperienceMap:
             self._acc_xyz, self._acc_yaw = np.zeros(3), 0.0
         elif best != self._current:
             key = (min(best, self._current), max(best, self._current))
-            if key not in self._linked:
+            loop_m = self._path_m - self._path[best]
+            if key not in self._linked and loop_m >= p.min_loop_length_m:
+                _, here_yaw = self.current_pose()
+                if heading_free:
+                    # the link says "best is where the odometry puts us"; its heading
+                    # change is what the map already holds, so it pulls no heading
+                    self._acc_yaw = float(wrap_angle_rad(self._yaw[best] - self._yaw[self._current]))
                 self._add_link(self._current, best)
                 self.loop_closures += 1
                 closure = True
-                self._acc_xyz, self._acc_yaw = np.zeros(3), 0.0  # the closure snaps the estimate
+                # the closure snaps the estimate onto the experience (its heading too,
+                # unless the view is heading-free)
+                self._acc_xyz = np.zeros(3)
+                self._acc_yaw = float(wrap_angle_rad(here_yaw - self._yaw[best])) if heading_free else 0.0
             else:
-                # moving along a known link (hovering, turning on the spot) keeps the odometry:
+                # moving along a known link (hovering, turning on the spot), or back to a
+                # place of the last min_loop_length_m, keeps the odometry:
                 # re-express it from the new experience instead of snapping onto it, or the
                 # estimate loses every turn smaller than a pose cell (T4's corners: 90 deg lost)
                 here_xyz, here_yaw = self.current_pose()

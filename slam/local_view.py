@@ -12,6 +12,22 @@ If the best difference exceeds ``new_template_threshold`` the profile is stored 
 template (a new view cell). The view-cell activity V is ``activity_peak`` for the cell of
 this frame and decays geometrically for the others.
 
+With the downward camera (``camera = "down"``, or ``"auto"`` when the flight recorded it)
+a template is a ring patch instead: the ground below the drone sampled on ``ring_count``
+rings around the body's nadir and ``bearing_count`` bearings measured from world east,
+the image turned by the estimated heading (:func:`ring_patch`). Eq. (13) then matches
+by the mean absolute difference over the whole patch, at circular shifts of up to
+``bearing_shift_range`` bearings (:func:`match_ring_patch`): the shifts absorb the error
+of the estimated heading, as the column shifts absorb a small rotation of the front
+camera. Why: the front camera sees a place again only when the drone faces the way it
+faced before, and the paper's flights come home facing elsewhere (T4 lands facing -y
+after leaving facing +x, T2 40 degrees off); its column profiles also do not separate
+places in the repetitive world (T4, seed 0: of the 257 frames that matched a template
+made 3 s or more earlier, 2 were within 2 m of where it was made; median 20 m). The
+ground under the drone is the same whichever way it faces, and in the repetitive world
+ring patches of places 1-2.5 m apart differ by at least 0.029 while a revisit of the
+same place differs by 0.009-0.023 (median) at the same height.
+
 References
 ----------
 Pirozzo et al. 2025, Section 4, eq. (13); Ball et al. 2013 (OpenRatSLAM), LocalViewMatch:
@@ -30,8 +46,12 @@ from hwsim.errors import ParameterError
 from hwsim.params import params_from_mapping
 
 from .errors import InputError
+from .world import DOWN_CAMERA, CameraParams
 
-__all__ = ["LocalViewParams", "ViewResult", "LocalView", "intensity_profile", "match_profile"]
+__all__ = ["LocalViewParams", "ViewResult", "LocalView", "intensity_profile", "match_profile", "ring_patch",
+           "match_ring_patch", "VIEW_CAMERAS"]
+
+VIEW_CAMERAS = ("auto", "front", "down")
 
 
 @dataclass(frozen=True)
@@ -49,6 +69,20 @@ class LocalViewParams:
     row_start_frac, row_stop_frac : band of image rows used, as fractions of the height.
     activity_peak : view-cell activity of the cell of the current frame.
     activity_decay : factor applied to every other cell's activity each frame (0: one-hot).
+    camera : which camera makes the templates: "front" (column profiles), "down" (ring
+        patches of the downward camera; a flight without down frames is an error) or
+        "auto" (down when the flight recorded the downward camera, else front).
+    ring_count, bearing_count : rings and bearings of a down template (rows x columns).
+    ring_radius_frac : radius of the outer ring, as a fraction of half the image height;
+        0.85 keeps the disc inside the image at 4 m, where the body's nadir is 13 px
+        behind the image centre (the camera sits 0.4 m ahead of the body).
+    ring_samples : samples per cell along each of radius and bearing (area average).
+    bearing_shift_range : largest circular shift tried, in bearings, each way (eq. 13's s
+        for down templates); 3 of 36 is 30 degrees, far more than the heading error of
+        the gyroscope over a flight (3.4 degrees at the end of T4, seed 0).
+    down_template_threshold : like ``new_template_threshold``, for down templates. 0.022:
+        on T2 and T4 (seed 0) the same place seen again at the same height differs by
+        0.009-0.023 (median), places 1-2.5 m apart by 0.029 or more.
     """
 
     profile_width_px: int = 60
@@ -59,14 +93,27 @@ class LocalViewParams:
     row_stop_frac: float = 1.0
     activity_peak: float = 1.0
     activity_decay: float = 0.0
+    camera: str = "auto"
+    ring_count: int = 8
+    bearing_count: int = 36
+    ring_radius_frac: float = 0.85
+    ring_samples: int = 3
+    bearing_shift_range: int = 3
+    down_template_threshold: float = 0.022
 
     def __post_init__(self) -> None:
         name = type(self).__name__
+        if self.camera not in VIEW_CAMERAS:
+            raise ParameterError(f"{name}.camera: expected one of {', '.join(map(repr, VIEW_CAMERAS))}, "
+                                 f"got {self.camera!r}")
         for f in fields(self):
+            if f.name == "camera":
+                continue
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ParameterError(f"{name}.{f.name}: expected a finite number, got {value!r}")
-        for key in ("profile_width_px", "shift_range_px"):
+        for key in ("profile_width_px", "shift_range_px", "ring_count", "bearing_count", "ring_samples",
+                    "bearing_shift_range"):
             value = getattr(self, key)
             if value != int(value):
                 raise ParameterError(f"{name}.{key}: expected an integer, got {value!r}")
@@ -85,6 +132,19 @@ class LocalViewParams:
         if not 0.0 <= self.row_start_frac < self.row_stop_frac <= 1.0:
             raise ParameterError(f"{name}.row_start_frac, row_stop_frac: need 0 <= start < stop <= 1, got "
                                  f"{self.row_start_frac!r}, {self.row_stop_frac!r}")
+        for key in ("ring_count", "ring_samples"):
+            if getattr(self, key) < 1:
+                raise ParameterError(f"{name}.{key}: must be >= 1, got {getattr(self, key)}")
+        if self.bearing_count < 4:
+            raise ParameterError(f"{name}.bearing_count: must be >= 4, got {self.bearing_count}")
+        if not 0 <= self.bearing_shift_range <= self.bearing_count // 2:
+            raise ParameterError(f"{name}.bearing_shift_range: must be in [0, bearing_count // 2 = "
+                                 f"{self.bearing_count // 2}], got {self.bearing_shift_range}")
+        if not 0 < self.ring_radius_frac <= 1:
+            raise ParameterError(f"{name}.ring_radius_frac: must be in (0, 1], got {self.ring_radius_frac!r}")
+        if not self.down_template_threshold > 0:
+            raise ParameterError(f"{name}.down_template_threshold: must be > 0, got "
+                                 f"{self.down_template_threshold!r}")
         if not self.activity_peak > 0:
             raise ParameterError(f"{name}.activity_peak: must be > 0, got {self.activity_peak!r}")
         if not 0.0 <= self.activity_decay < 1.0:
@@ -176,12 +236,79 @@ def match_profile(profile: np.ndarray, templates: np.ndarray, shift_range_px: in
     return mad[np.arange(n), best], shifts[best]
 
 
-class LocalView:
-    """The view cells: a growing store of templates and their activity vector V."""
+def ring_patch(image: np.ndarray, yaw_rad: float, height_m: float, camera: CameraParams = DOWN_CAMERA,
+               params: LocalViewParams = LocalViewParams()) -> np.ndarray:
+    """Down template (ring_count, bearing_count): the ground around the nadir, world-aligned.
 
-    def __init__(self, params: LocalViewParams = LocalViewParams()) -> None:
+    ``camera`` looks straight down with the image top forward (Hector's downward camera,
+    :data:`slam.world.DOWN_CAMERA`); ``yaw_rad`` and ``height_m`` (above the ground at
+    z = 0) are the estimate's, never the ground truth. The rings are centred on the
+    body's nadir, (u, v) = (c_x + f m_y / h, c_y + f m_x / h) for a camera mounted at
+    (m_x, m_y, m_z) at height h = height_m + m_z, kept far enough from the border for the
+    outer ring (at low height the nadir leaves the image and the centre stops at the
+    border). Bearing phi (from world east, counter-clockwise) is at body angle
+    phi - yaw, drawn at (u - rho sin, v - rho cos) of it. Each cell is the mean of
+    ring_samples^2 nearest-pixel samples; the patch is normalised to mean
+    ``profile_mean`` like a front profile.
+    """
+    img = _check_image(image, 2)
+    if not (math.isfinite(yaw_rad) and math.isfinite(height_m)):
+        raise InputError(f"local view: estimated heading and height must be finite, got {yaw_rad!r}, {height_m!r}")
+    h_px, w_px = img.shape
+    p = params
+    f = 0.5 * w_px / math.tan(math.radians(camera.hfov_deg) / 2.0)
+    cx, cy = (w_px - 1) / 2.0, (h_px - 1) / 2.0
+    mx, my, mz = camera.mount_xyz_m
+    height = max(height_m + mz, 1e-3)
+    rho_max = p.ring_radius_frac * min(cx, cy)
+    u0 = min(max(cx + f * my / height, rho_max), w_px - 1 - rho_max)
+    v0 = min(max(cy + f * mx / height, rho_max), h_px - 1 - rho_max)
+    k = p.ring_samples
+    rho = (np.arange(p.ring_count * k) + 0.5) * (rho_max / (p.ring_count * k))
+    body = (np.arange(p.bearing_count * k) + 0.5) * (2.0 * math.pi / (p.bearing_count * k)) - yaw_rad
+    u = np.rint(u0 - rho[:, None] * np.sin(body)[None, :]).astype(np.intp)
+    v = np.rint(v0 - rho[:, None] * np.cos(body)[None, :]).astype(np.intp)
+    samples = img[v, u].astype(np.float64) / 255.0
+    patch = samples.reshape(p.ring_count, k, p.bearing_count, k).mean(axis=(1, 3))
+    if p.profile_mean > 0:
+        mean = patch.mean()
+        if mean > 0:
+            patch *= p.profile_mean / mean
+    return patch
+
+
+def match_ring_patch(patch: np.ndarray, templates: np.ndarray, shift_range: int
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Best difference and shift of a down template (r, b) against each of (n, r, b).
+
+    eq. (13) with circular shifts over bearings: f(s) is the mean absolute difference of
+    the whole patch and the template turned by s bearings (the current patch equals the
+    template rolled by ``shift``); returns (min over s of f, argmin s) per template.
+    """
+    templates = np.asarray(templates, dtype=np.float64)
+    n = templates.shape[0]
+    if n == 0:
+        return np.empty(0), np.empty(0, dtype=np.intp)
+    shifts = np.arange(-shift_range, shift_range + 1)
+    mad = np.empty((n, shifts.size))
+    for j, s in enumerate(shifts):
+        mad[:, j] = np.abs(np.roll(templates, int(s), axis=2) - patch[None]).mean(axis=(1, 2))   # eq. (13)'s f
+    best = np.argmin(mad, axis=1)
+    return mad[np.arange(n), best], shifts[best]
+
+
+class LocalView:
+    """The view cells: a growing store of templates and their activity vector V.
+
+    One kind of template per instance: front column profiles (:meth:`observe`) or, when
+    ``down_camera`` is given, down ring patches (:meth:`observe_down`).
+    """
+
+    def __init__(self, params: LocalViewParams = LocalViewParams(), down_camera: CameraParams | None = None) -> None:
         self.params = params
-        self._templates = np.empty((16, params.profile_width_px), dtype=np.float64)
+        self.down_camera = down_camera
+        size = params.ring_count * params.bearing_count if down_camera is not None else params.profile_width_px
+        self._templates = np.empty((16, size), dtype=np.float64)
         self._n = 0
         self._activity = np.empty(16, dtype=np.float64)
 
@@ -192,7 +319,8 @@ class LocalView:
 
     @property
     def templates(self) -> np.ndarray:
-        """Stored profiles (n_templates, profile_width_px), read-only view."""
+        """Stored templates (n_templates, size), read-only view: profile_width_px columns, or
+        ring_count * bearing_count values (row-major, rings by bearings) for down templates."""
         view = self._templates[: self._n]
         view.flags.writeable = False
         return view
@@ -212,19 +340,40 @@ class LocalView:
         self._n += 1
         return self._n - 1
 
+    @property
+    def heading_invariant(self) -> bool:
+        """True for down templates: they are world-aligned, so a match says nothing of heading."""
+        return self.down_camera is not None
+
     def observe(self, image: np.ndarray) -> ViewResult:
-        """Match one grayscale uint8 frame, store a new template if none is close (eq. 13)."""
+        """Match one grayscale uint8 front frame, store a new template if none is close (eq. 13)."""
         p = self.params
+        if self.down_camera is not None:
+            raise InputError("local view: this view takes down frames (observe_down)")
         profile = intensity_profile(image, p)
         diffs, shifts = match_profile(profile, self._templates[: self._n], p.shift_range_px)
+        return self._decide(profile, diffs, shifts, p.new_template_threshold)
+
+    def observe_down(self, image: np.ndarray, yaw_rad: float, height_m: float) -> ViewResult:
+        """Match one down frame at the estimated heading and height (eq. 13 on ring patches)."""
+        p = self.params
+        if self.down_camera is None:
+            raise InputError("local view: this view takes front frames (observe); give down_camera")
+        patch = ring_patch(image, yaw_rad, height_m, self.down_camera, p)
+        shape = (self._n, p.ring_count, p.bearing_count)
+        diffs, shifts = match_ring_patch(patch, self._templates[: self._n].reshape(shape), p.bearing_shift_range)
+        return self._decide(patch.ravel(), diffs, shifts, p.down_template_threshold)
+
+    def _decide(self, template: np.ndarray, diffs: np.ndarray, shifts: np.ndarray, threshold: float) -> ViewResult:
+        p = self.params
         if self._n:
             k = int(np.argmin(diffs))                                   # eq. (13)
             difference, shift = float(diffs[k]), int(shifts[k])
         else:
             k, difference, shift = -1, math.inf, 0
-        is_new = not difference <= p.new_template_threshold
+        is_new = not difference <= threshold
         if is_new:
-            k, shift = self._append(profile), 0
+            k, shift = self._append(template), 0
         act = self._activity[: self._n]
         act *= p.activity_decay
         act[k] = p.activity_peak

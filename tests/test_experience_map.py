@@ -90,7 +90,8 @@ def test_without_loop_nothing_is_relaxed_and_map_is_dead_reckoning():
 
 
 def test_score_below_s_max_moves_to_experience_and_same_experience_stays():
-    em = ExperienceMap((10, 10, 10, 36))
+    # a 4 m loop: shorter than the default min_loop_length_m, so use the paper's rule (0)
+    em = ExperienceMap((10, 10, 10, 36), ExperienceMapParams(min_loop_length_m=0.0))
     em.update([0, 0, 0], 0.0, [0, 0, 0, 0], 0)
     em.update([1, 0, 0], 0.0, [1.5, 0, 0, 0], 1)
     em.update([1, 0, 0], 0.0, [3.0, 0, 0, 0], 2)
@@ -107,6 +108,80 @@ def test_score_below_s_max_moves_to_experience_and_same_experience_stays():
     # moving back to experience 0 along a link is not a loop closure
     r = em.update([0, 0, 0], 0.0, [0.0, 0, 0, 0], 0)
     assert r.experience_id == 0 and not r.loop_closure and em.loop_closures == 1
+
+
+def _out_and_back(params, out_m=6):
+    """Out out_m along x in 1 m steps with new views, turn round, back to the start.
+
+    The odometry over-reads by 5 % on the way out, so the return stops 0.05 out_m short
+    of the start in the map and in the pose cells (the odometry in cells, 1 m each); the
+    view there is the start's view 0 again.
+    """
+    em = ExperienceMap((100, 100, 10, 36), params, heading_axis=3)
+    pc = np.array([0.0, 0.0, 0.0, 0.0])
+    em.update([0, 0, 0], 0.0, pc, 0)
+    for k in range(1, out_m + 1):
+        pc = pc + [1.05, 0, 0, 0]
+        em.update([1.05, 0, 0], 0.0, pc, k)
+    pc = pc + [0, 0, 0, 18]
+    em.update([0, 0, 0], math.pi, pc, 100)                     # turn round on the spot
+    for k in range(out_m - 1, -1, -1):
+        pc = pc - [1.0, 0, 0, 0]
+        r = em.update([1.0, 0, 0], 0.0, pc, 200 + k if k else 0)
+    return em, r
+
+
+def test_a_match_closes_a_loop_only_after_min_loop_length():
+    # back at the start after 6.3 + 6 m, 0.3 m off: heading 18 cells off, so heading-free
+    # matching is needed too (the map's default for heading-invariant views)
+    em, r = _out_and_back(ExperienceMapParams(min_loop_length_m=20.0))
+    assert em.loop_closures == 0 and r.created          # the 18 heading cells keep it apart
+    em = ExperienceMap((100, 100, 10, 36), ExperienceMapParams(min_loop_length_m=20.0), heading_axis=3)
+    path = [([0, 0, 0], 0.0, [0, 0, 0, 0], 0), ([6.3, 0, 0], 0.0, [6.3, 0, 0, 0], 1),
+            ([0, 0, 0], math.pi, [6.3, 0, 0, 18], 2), ([6.0, 0, 0], 0.0, [0.3, 0, 0, 18], 0)]
+    for d, dyaw, pc, view in path:
+        r = em.update(d, dyaw, pc, view, heading_free=True)
+    # 12.3 m flown since experience 0: a match, but no loop (moves along the map, keeps the odometry)
+    assert r.experience_id == 0 and not r.loop_closure and em.loop_closures == 0
+    np.testing.assert_allclose(em.current_pose()[0], [0.3, 0, 0], atol=1e-12)
+    em = ExperienceMap((100, 100, 10, 36), ExperienceMapParams(min_loop_length_m=10.0), heading_axis=3)
+    for d, dyaw, pc, view in path:
+        r = em.update(d, dyaw, pc, view, heading_free=True)
+    assert r.experience_id == 0 and r.loop_closure and em.loop_closures == 1
+    # the closure snaps the position onto the start and keeps the heading (pi)
+    xyz, yaw = em.current_pose()
+    np.testing.assert_allclose(xyz, [0, 0, 0], atol=1e-12)
+    assert abs(float(wrap_angle_rad(yaw - math.pi))) < 1e-12
+
+
+def test_heading_free_match_ignores_the_heading_axis_and_keeps_the_heading():
+    # home facing 90 degrees away from the departure (T4's return): 9 heading cells off
+    p = ExperienceMapParams(min_loop_length_m=0.0)
+    steps = [([0, 0, 0], 0.0, [0, 0, 0, 0], 0), ([3, 0, 0], 0.0, [3, 0, 0, 0], 1),
+             ([0, 0, 0], -math.pi / 2, [3, 0, 0, 27], 2),
+             ([0, -2.8, 0], 0.0, [0.2, 0, 0, 27], 0)]   # body right is world -x at yaw -90 deg
+    em = ExperienceMap((100, 100, 10, 36), p, heading_axis=3)
+    for d, dyaw, pc, view in steps:
+        r = em.update(d, dyaw, pc, view)
+    assert r.created and not r.loop_closure and r.score > 9   # the heading counts: no match
+    em = ExperienceMap((100, 100, 10, 36), p, heading_axis=3)
+    for d, dyaw, pc, view in steps[:-1]:
+        em.update(d, dyaw, pc, view, heading_free=True)
+    em.integrate(*steps[-1][:2])
+    before_xyz, before_yaw = em.current_pose()
+    np.testing.assert_allclose(before_xyz, [0.2, 0, 0], atol=1e-12)
+    r = em.match(*steps[-1][2:], heading_free=True)
+    assert r.loop_closure and r.experience_id == 0 and r.score == pytest.approx(0.2)
+    xyz, yaw = em.current_pose()
+    np.testing.assert_allclose(xyz, em.positions_xyz_m[0], atol=1e-12)    # position snapped
+    assert yaw == pytest.approx(before_yaw, abs=1e-12) and yaw == pytest.approx(-math.pi / 2)
+    # the closing link carries the heading difference the map holds: relaxation turns nothing
+    np.testing.assert_allclose(em.yaw_rad, [0.0, 0.0, -math.pi / 2], atol=1e-12)
+    # without a heading axis heading_free has nothing to leave out
+    plain = ExperienceMap((100, 100, 10, 36), p)
+    for d, dyaw, pc, view in steps:
+        r = plain.update(d, dyaw, pc, view, heading_free=True)
+    assert r.created and not r.loop_closure
 
 
 def test_torus_distance_wraps_each_axis():
