@@ -88,11 +88,11 @@ def exact_step(v, phi, i_a, dt_s, c_f, v_th, v_reset, m0, k, r_on, r_off, count,
 # Euler is the fast path: the loop body is written so that LLVM vectorises it (selects
 # instead of branches, one division, reductions that may be reassociated), and cells are
 # cut into blocks, one prange iteration each, so that each thread runs a plain SIMD loop.
-_FAST = dict(nogil=True, cache=True, fastmath={"reassoc", "contract"})
+_FAST = dict(nogil=True, cache=True, fastmath={"reassoc", "contract"}, error_model="numpy")
 _BLOCK = 4096
 
 
-@nb.njit(inline="always", **_FAST)
+@nb.njit(**_FAST)
 def _euler_block(v, phi, i_a, dt_s, c_f, v_th, v_reset, m0, k, r_on, r_off, count, lo, hi):
     e_src = 0.0
     e_mem = 0.0
@@ -102,20 +102,23 @@ def _euler_block(v, phi, i_a, dt_s, c_f, v_th, v_reset, m0, k, r_on, r_off, coun
     m02 = m0 * m0
     k2 = 2.0 * k
     vr2 = v_reset * v_reset
-    for j in range(lo, hi):
-        vv = v[j]
-        m = min(math.sqrt(max(k2 * phi[j] + m02, lo2)), r_off)  # eq. (11)
+    # slices indexed from 0: with ``range(lo, hi)`` on the full arrays LLVM does not
+    # vectorise the loop (measured: 7.9 against 4.0 ns per cell)
+    vs, ps, cs, ins = v[lo:hi], phi[lo:hi], count[lo:hi], i_a[lo:hi]
+    for j in range(hi - lo):
+        vv = vs[j]
+        m = min(math.sqrt(max(k2 * ps[j] + m02, lo2)), r_off)  # eq. (11)
         g = 1.0 / m
-        ii = i_a[j]
+        ii = ins[j]
         v_new = vv + a * (ii - vv * g)  # eq. (2): V + dt/(M C) (-V + I M)
         e_src += ii * vv
         e_mem += vv * vv * g
-        phi[j] = phi[j] + vv * dt_s
+        ps[j] = ps[j] + vv * dt_s
         s = v_new >= v_th
         sf = 1.0 if s else 0.0
         e_rst += sf * (v_new * v_new - vr2)
-        v[j] = v_reset if s else v_new
-        count[j] = np.int32(1) if s else np.int32(0)
+        vs[j] = v_reset if s else v_new
+        cs[j] = np.int32(1) if s else np.int32(0)
     return e_src * dt_s, e_mem * dt_s, 0.5 * c_f * e_rst
 
 

@@ -422,6 +422,22 @@ class Crossbar:
               self._c_cell, self._c_col, self._c_syn, self._c_g, self._tile_stamp, self._stamp)
         return out
 
+    def read_kernel_arrays(self) -> tuple:
+        """The arrays of the compiled read kernel (``_read`` after ``rows, ..., out``), in its
+        argument order up to ``tile_stamp``: for callers that fuse the read into their own
+        compiled loop. The counters among them are live and tick in place."""
+        return (self.indptr, self.indices, self.gdiff_s, self._pair_ptr, self._pair_tile, self._pair_nnz,
+                self._pair_ncols, self._pair_g_s, self.tile_ncols, self._c_row, self._c_cell, self._c_col,
+                self._c_syn, self._c_g, self._tile_stamp)
+
+    def advance_reads(self, n_reads: int) -> int:
+        """Account ``n_reads`` reads that a fused caller performs with stamps
+        ``stamp + 1 .. stamp + n_reads``; returns ``stamp`` (the value before)."""
+        stamp = self._stamp
+        self._stamp += int(n_reads)
+        self._steps += int(n_reads)
+        return stamp
+
     def read(self, spiked_rows: ArrayLike, v_read_v: float) -> NDArray[np.float64]:
         """Column currents (A) with the columns at virtual ground: I = V_read sum (G+ - G-)."""
         return v_read_v * self.read_conductance(spiked_rows)

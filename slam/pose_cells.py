@@ -47,6 +47,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hwsim import MemristorParams, MLIFPopulation, NeuronParams
+from hwsim.neuron import StepEnergy
 from hwsim.crossbar import Crossbar, CrossbarConfig, gaussian_kernel_3d, wraparound_weight_matrix
 from hwsim.errors import ParameterError
 
@@ -74,6 +75,10 @@ class PoseCellParams:
     router_reset_cells : when the packet is this far from where the router expects it (a
         view has moved it), the router takes the packet's position as the new expectation.
     method : MLIF integrator, "euler" (eq. 2, the paper's) or "exact".
+    kernel : "fused" runs a frame's neuron steps in one compiled call
+        (:mod:`slam._pose_cells_numba`, Euler only); "reference" steps in Python with
+        :meth:`PoseCellNetwork.step`. Both give the same spikes (tested); with
+        method "exact" the reference path is used.
     """
 
     shape: tuple[int, int, int] = (24, 24, 24)
@@ -90,6 +95,7 @@ class PoseCellParams:
     hebb_rate: float = 1.0
     router_reset_cells: float = 3.0
     method: str = "euler"
+    kernel: str = "fused"
 
     def __post_init__(self) -> None:
         shape = tuple(int(n) for n in self.shape)
@@ -107,6 +113,8 @@ class PoseCellParams:
                 raise ParameterError(f"PoseCellParams.{name}: must be >= 0, got {v!r}")
         if self.method not in ("euler", "exact"):
             raise ParameterError(f"PoseCellParams.method: 'euler' or 'exact', got {self.method!r}")
+        if self.kernel not in ("fused", "reference"):
+            raise ParameterError(f"PoseCellParams.kernel: 'fused' or 'reference', got {self.kernel!r}")
 
 
 def circular_centroid(counts: NDArray, axis_len: int, axis: int) -> float:
@@ -166,6 +174,10 @@ class PoseCellNetwork:
         # per-axis cos/sin tables of the cell angles, for the population vector
         self._cos = [np.cos(2 * np.pi * np.arange(k) / k) for k in p.shape]
         self._sin = [np.sin(2 * np.pi * np.arange(k) / k) for k in p.shape]
+        self._cos_tab = np.zeros((3, max(p.shape)))
+        self._sin_tab = np.zeros((3, max(p.shape)))
+        for ax, k in enumerate(p.shape):
+            self._cos_tab[ax, :k], self._sin_tab[ax, :k] = self._cos[ax], self._sin[ax]
         self._idx = np.arange(self.n_cells).reshape(p.shape)
         self.spikes = np.zeros(p.shape, dtype=bool)
         self.frame_counts = np.zeros(p.shape, dtype=np.int32)
@@ -246,6 +258,74 @@ class PoseCellNetwork:
         self.steps += 1
         self.spike_total += int(np.count_nonzero(spikes))
         return spikes
+
+    # --- many steps -------------------------------------------------------------------
+    def run_steps(self, n_steps: int, body_velocity_m_s, cells_per_m: float, axis2_cells: float,
+                  heading_rad: NDArray[np.float64] | None = None, heading_offset_rad: float = 0.0,
+                  view_id: int | None = None, view_activity: float = 0.0) -> NDArray[np.float64]:
+        """``n_steps`` neuron steps with a planar displacement from a body velocity.
+
+        Each step the planar displacement is R(heading) (v_forward, v_left) x
+        ``cells_per_m`` (cells per step per m/s, eq. 23's k) and the third axis moves by
+        ``axis2_cells``. The heading of step i is ``heading_rad[i]`` or, when
+        ``heading_rad`` is None, this network's own third-axis router position
+        (``heading_offset_rad`` + 2 pi x / n_3: the heading network). Returns the headings used.
+        The fused kernel runs when ``params.kernel == "fused"`` and the method is Euler;
+        otherwise :meth:`step` is called ``n_steps`` times with the same arithmetic.
+        """
+        n_steps = int(n_steps)
+        v_fwd, v_left = (float(x) for x in body_velocity_m_s)
+        own = heading_rad is None
+        headings = np.empty(n_steps) if own else np.ascontiguousarray(heading_rad, dtype=np.float64)
+        if headings.shape != (n_steps,):
+            raise ParameterError(f"run_steps: {headings.size} headings for {n_steps} steps")
+        n_theta = self.params.shape[2]
+        if self.params.kernel != "fused" or self.params.method != "euler" or self.pop.backend != "numba":
+            for i in range(n_steps):
+                if own:
+                    headings[i] = heading_offset_rad + self.expected_cells[2] * 2.0 * math.pi / n_theta
+                c, s = math.cos(headings[i]), math.sin(headings[i])
+                vx, vy = c * v_fwd - s * v_left, s * v_fwd + c * v_left
+                self.step((vx * cells_per_m, vy * cells_per_m, axis2_cells), view_id, view_activity)
+            return headings
+        self._run_fused(n_steps, v_fwd, v_left, float(cells_per_m), float(axis2_cells), headings, own,
+                        float(heading_offset_rad), view_id, view_activity)
+        return headings
+
+    def _run_fused(self, n_steps, v_fwd, v_left, cells_per_m, axis2_cells, headings, own, heading_offset_rad,
+                   view_id, view_activity) -> None:
+        from ._pose_cells_numba import run_steps
+
+        p, pop, xb = self.params, self.pop, self.crossbar
+        injecting = view_id is not None and view_activity > 0 and view_id in self.links.cells
+        if injecting:
+            inj_cells, inj_strength = self.links.cells[view_id], self.links.strength[view_id]
+        else:
+            inj_cells, inj_strength = np.zeros(0, dtype=np.int64), np.zeros(0)
+        spikes = np.ascontiguousarray(self.spikes, dtype=np.bool_).ravel().copy()
+        mem = pop.memristor
+        energy = np.zeros(6)
+        energy[:3] = pop.energy_total.source_j, pop.energy_total.memristor_j, pop.energy_total.reset_j
+        frame_counts = self.frame_counts.reshape(-1)
+        gain, shifts, n_spikes = run_steps(
+            n_steps, self._n_i, spikes, self.expected_cells, v_fwd, v_left, cells_per_m, axis2_cells,
+            headings, own, heading_offset_rad, float(p.shape[2]), float(p.router_reset_cells),
+            self._cos_tab, self._sin_tab, inj_cells, inj_strength, float(p.view_current_a * view_activity),
+            injecting, float(self.gain), pop.neuron.dt_s, float(p.gain_tau_s), float(p.target_spikes),
+            float(p.bias_a), float(p.global_inh_a_per_spike), float(self._amps_per_siemens),
+            *xb.read_kernel_arrays(), xb.advance_reads(n_steps),
+            pop._v, pop._phi, pop._count, pop.neuron.c_f, pop.neuron.v_th_v, pop.neuron.v_reset_v,
+            mem.m0_ohm, mem.k_ohm_per_c, mem.r_on_ohm, mem.r_off_ohm, frame_counts, energy)
+        self.gain = float(gain)
+        self.shift_events += int(shifts)
+        self.spike_total += int(n_spikes)
+        self.steps += n_steps
+        self.spikes = spikes.reshape(p.shape)
+        if n_steps:
+            pop.energy = StepEnergy(*energy[3:])
+            pop.energy_total = StepEnergy(*energy[:3])
+        for _ in range(n_steps):  # as MLIFPopulation.step does, one dt at a time
+            pop.t_s += pop.neuron.dt_s
 
     # --- frame-level ------------------------------------------------------------------
     def start_frame(self) -> None:

@@ -151,8 +151,7 @@ class RatSlam:
         # settle the packets before the first frame (200 ms of neuron time, counted)
         for net in (self.net_xyz, self.net_yaw):
             net.start_frame()
-            for _ in range(200):
-                net.step((0.0, 0.0, 0.0))
+            net.run_steps(200, (0.0, 0.0), 0.0, 0.0)
             net.end_frame()
         self.steps = 200
 
@@ -178,12 +177,13 @@ class RatSlam:
         k_theta = self.dt_s * self.n_theta / (2.0 * math.pi)
         self.net_xyz.start_frame()
         self.net_yaw.start_frame()
-        for _ in range(n_steps):
-            yaw = self.heading_rad()
-            c, s = math.cos(yaw), math.sin(yaw)
-            vx, vy = c * v[0] - s * v[1], s * v[0] + c * v[1]
-            self.net_xyz.step((vx * k_cells, vy * k_cells, v[2] * k_cells), vid, act)
-            self.net_yaw.step((vx * k_cells, vy * k_cells, yaw_rate_rad_s * k_theta), vid, act)
+        # both networks see the planar velocity rotated by the heading network's heading
+        # before each step (heading_rad); the heading network runs first and hands the
+        # (x', y', z') network its headings, step by step the same as interleaving them
+        headings = self.net_yaw.run_steps(n_steps, v[:2], k_cells, yaw_rate_rad_s * k_theta,
+                                          heading_offset_rad=self.start_yaw_rad, view_id=vid, view_activity=act)
+        self.net_xyz.run_steps(n_steps, v[:2], k_cells, v[2] * k_cells, heading_rad=headings,
+                               view_id=vid, view_activity=act)
         self.steps += n_steps
         self.net_xyz.end_frame()
         self.net_yaw.end_frame()

@@ -117,7 +117,77 @@ def test_circular_centroid_wraps():
 
 
 @pytest.mark.parametrize("kwargs", [dict(shape=(4, 24, 24)), dict(exc_current_a=0.0), dict(bias_a=-1e-6),
-                                    dict(method="rk4"), dict(shape=(24, 24))])
+                                    dict(method="rk4"), dict(shape=(24, 24)), dict(kernel="gpu")])
 def test_bad_parameters(kwargs):
     with pytest.raises(ParameterError):
         PoseCellParams(**kwargs)
+
+
+def _fused_and_reference(shape):
+    nets = [PoseCellNetwork(PoseCellParams(shape=shape, kernel=k)) for k in ("reference", "fused")]
+    for net in nets:
+        net.inject_packet((4, 5, 6), 2.0)
+    return nets
+
+
+def _assert_same_state(ref: PoseCellNetwork, fused: PoseCellNetwork):
+    assert np.array_equal(ref.spikes, fused.spikes)
+    assert np.array_equal(ref.frame_counts, fused.frame_counts)
+    assert np.array_equal(ref.pop.v_v, fused.pop.v_v) and np.array_equal(ref.pop.phi_v_s, fused.pop.phi_v_s)
+    assert np.allclose(ref.expected_cells, fused.expected_cells, rtol=0, atol=1e-9)
+    assert ref.gain == fused.gain and ref.shift_events == fused.shift_events
+    assert ref.spike_total == fused.spike_total and ref.steps == fused.steps
+    ca, cb = ref.crossbar.counters(), fused.crossbar.counters()
+    assert ca.steps == cb.steps
+    for name in ("row_activations", "cell_reads", "column_integrations", "synaptic_events", "output_spikes"):
+        assert np.array_equal(getattr(ca, name), getattr(cb, name)), name
+    assert np.allclose(ca.read_conductance_s, cb.read_conductance_s, rtol=1e-12, atol=0)
+    for a, b in ((ref.pop.energy_total, fused.pop.energy_total), (ref.pop.energy, fused.pop.energy)):
+        assert a.source_j == pytest.approx(b.source_j, rel=1e-12)
+        assert a.memristor_j == pytest.approx(b.memristor_j, rel=1e-12)
+        assert a.reset_j == pytest.approx(b.reset_j, rel=1e-12)
+
+
+def test_fused_kernel_equals_the_reference_steps():
+    """The compiled frame loop (slam._pose_cells_numba) against PoseCellNetwork.step: the
+    heading network steering itself, a turn, a learnt view seen again, a packet jump."""
+    ref, fused = _fused_and_reference((16, 16, 24))
+    rng = np.random.default_rng(3)
+    headings = []
+    for frame in range(24):
+        v = rng.normal(0.0, 2.0, 2)
+        axis2 = rng.normal(0.0, 0.05)
+        view = 5 if 16 <= frame < 19 else None  # view 5 was learnt at frame 3
+        out = []
+        for net in (ref, fused):
+            net.start_frame()
+            out.append(net.run_steps(100, v, 1e-3, axis2, heading_offset_rad=0.4, view_id=view,
+                                     view_activity=1.0))
+            net.end_frame()
+            if frame == 3:
+                net.learn_view(5)
+        assert np.allclose(out[0], out[1], rtol=0, atol=1e-12)
+        headings.append(out[1])
+        _assert_same_state(ref, fused)
+    assert ref.shift_events > 20  # the router moved the packet
+    # the headings followed the third axis: they changed during the flight
+    assert np.ptp(np.concatenate(headings)) > 0.5
+
+
+def test_fused_kernel_equals_the_reference_with_given_headings():
+    ref, fused = _fused_and_reference((16, 16, 16))
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        h = np.cumsum(rng.normal(0.0, 0.01, 100)) + 1.0
+        for net in (ref, fused):
+            net.start_frame()
+            net.run_steps(100, (2.5, -1.0), 1e-3, 1e-3, heading_rad=h)
+            net.end_frame()
+        _assert_same_state(ref, fused)
+    assert ref.shift_events > 5
+
+
+def test_run_steps_refuses_wrong_heading_count():
+    net = PoseCellNetwork(PoseCellParams(shape=(8, 8, 8)))
+    with pytest.raises(ParameterError, match="3 headings for 4 steps"):
+        net.run_steps(4, (0.0, 0.0), 1e-3, 0.0, heading_rad=np.zeros(3))
