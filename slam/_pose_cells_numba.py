@@ -69,6 +69,11 @@ def run_steps(n_steps, shape, spikes, expected, v_fwd, v_left, k_cells, axis2_ce
     shift = np.zeros(3, dtype=np.int64)
     shift_events = 0
     spike_total = 0
+    n_rows = 0
+    for j in range(n_cells):  # the rows of the first step; later steps collect them below
+        if spikes[j]:
+            rows[n_rows] = j
+            n_rows += 1
     for step in range(n_steps):
         # the planar displacement: body velocity rotated by the heading (ratslam, eq. 23)
         if self_heading:
@@ -80,11 +85,6 @@ def run_steps(n_steps, shape, spikes, expected, v_fwd, v_left, k_cells, axis2_ce
         d[0] = (c * v_fwd - s * v_left) * k_cells
         d[1] = (s * v_fwd + c * v_left) * k_cells
         d[2] = axis2_cells
-        n_rows = 0
-        for j in range(n_cells):
-            if spikes[j]:
-                rows[n_rows] = j
-                n_rows += 1
         for ax in range(3):
             expected[ax] = _wrap(expected[ax] + d[ax], n_f[ax])
         if n_rows > 0:
@@ -130,26 +130,33 @@ def run_steps(n_steps, shape, spikes, expected, v_fwd, v_left, k_cells, axis2_ce
         gain += dt_s / gain_tau_s * (target_spikes - n_rows) / target_spikes
         gain = min(max(gain, 0.5), 2.0)
         offset = bias_a - global_inh_a_per_spike * n_rows
-        for j in range(n_cells):
-            current[j] = current[j] * amps_per_siemens * gain + offset
+        # the column circuit only sources current: rectified (slam.pose_cells, step 5)
         if injecting:  # eq. (26)
+            for j in range(n_cells):
+                current[j] = current[j] * amps_per_siemens * gain + offset
             for q in range(inj_cells.size):
                 current[inj_cells[q]] += inj_scale * inj_strength[q]
-        for j in range(n_cells):  # the column circuit only sources current
-            if current[j] < 0.0:
-                current[j] = 0.0
+            for j in range(n_cells):
+                current[j] = max(current[j], 0.0)
+        else:
+            for j in range(n_cells):
+                current[j] = max(current[j] * amps_per_siemens * gain + offset, 0.0)
         e_src, e_mem, e_rst = _euler_block(v, phi, current, dt_s, c_f, v_th, v_reset, m0, k, r_on, r_off,
                                            count, 0, n_cells)  # eq. (2)
         energy_out[0] += e_src
         energy_out[1] += e_mem
         energy_out[2] += e_rst
         energy_out[3], energy_out[4], energy_out[5] = e_src, e_mem, e_rst
-        n_spk = 0
-        for j in range(n_cells):
-            sp = count[j] > 0
-            spikes[j] = sp
-            if sp:
-                frame_counts[j] += 1
-                n_spk += 1
-        spike_total += n_spk
+        n_rows = 0
+        for j in range(n_cells):  # the spikes are the next step's rows
+            if count[j] > 0:
+                rows[n_rows] = j
+                n_rows += 1
+        for q in range(n_rows):
+            frame_counts[rows[q]] += 1
+        spike_total += n_rows
+    if n_steps > 0:
+        spikes[:] = False
+        for q in range(n_rows):
+            spikes[rows[q]] = True
     return gain, shift_events, spike_total
