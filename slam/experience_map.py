@@ -50,10 +50,16 @@ class ExperienceMapParams:
 
     Attributes
     ----------
-    mu_p : weight of the pose-cell distance in S, per cell (eq. 28).
+    mu_p : weight of the pose-cell distance in S, per cell (eq. 28). 0.5: a match needs
+        the same view and the packets within 2 cells (2 m). With view injection off the
+        packets drift with the odometry, 1.0-2.2 m by the time T2 and T4 come home
+        (seeds 0-3), so OpenRatSLAM's one cell (mu_p = 1) never matched there; the down
+        view repeats every 4 m in the repetitive world (its ground tile), so 2 m, half
+        of that, is the most that still refuses the nearest look-alike place.
     mu_v : weight of the view-cell difference in S (eq. 28).
-    s_max : an experience matches when S < s_max (eq. 28); with mu_p = mu_v = s_max = 1,
-        as in OpenRatSLAM, a match needs the same view and P within one cell.
+    s_max : an experience matches when S < s_max (eq. 28); with mu_v = s_max = 1 a match
+        needs the same view and P within s_max / mu_p cells (mu_p = 1: OpenRatSLAM's
+        one cell).
     correction_rate : alpha of eq. (31).
     relaxation_loops : relaxation iterations run after each update (eq. 31).
     normalise_by_links : divide each experience's correction by its number of links
@@ -81,7 +87,7 @@ class ExperienceMapParams:
         four times the match gate. 0 is the paper.
     """
 
-    mu_p: float = 1.0
+    mu_p: float = 0.5
     mu_v: float = 1.0
     s_max: float = 1.0
     correction_rate: float = 0.5

@@ -2,14 +2,19 @@
 
 Per camera frame (DESIGN.md, data flow):
 
-1. local view: the frame's template and view-cell activity (eq. 13);
+1. local view: the frame's template and view-cell activity (eq. 13), from the downward
+   camera when the flight recorded it (ring patches turned by the estimated heading, see
+   :mod:`slam.local_view`), else from the front camera;
 2. pose cells: frame_period / dt neuron steps of both PC-MLIF networks, the (x', y', z')
    network driven by the linear velocity rotated by the decoded heading, the
    (x', y', theta') network by the same planar velocity and the yaw rate (eq. 23); a
    familiar view injects current through its Hebbian links, a new view is linked to the
    frame's packets (eq. 26);
-3. experience map: the odometry of the frame, the packets' positions and the view decide
-   between a new experience, a link and a loop closure; relaxation (eqs. 27-31);
+3. experience map: the odometry up to the frame, the packets' positions and the view decide
+   between a new experience, a link and a loop closure; relaxation (eqs. 27-31). It runs
+   before step 2 on the packets as the last frame left them, so that the estimate, the
+   packets and the frame have the same time (the pose cells then run over the next frame
+   period);
 4. the estimate is the current experience plus the odometry since it.
 
 The estimate starts at the launch pose of the ground truth (known by definition), so the
@@ -20,7 +25,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Any, Mapping
 
 import numpy as np
@@ -31,10 +36,12 @@ from hwsim.errors import ParameterError
 from hwsim.params import params_from_mapping
 
 from .datasets import Dataset
+from .errors import InputError
 from .experience_map import ExperienceMap, ExperienceMapParams
 from .local_view import LocalView, LocalViewParams
 from .pose_cells import PoseCellNetwork, PoseCellParams
 from .sensors import integrate_odometry
+from .world import DOWN_CAMERA, CameraParams
 
 __all__ = ["RatSlamParams", "RatSlamConfig", "RunResult", "RatSlam", "run_ratslam", "rmse_m",
            "config_from_mapping"]
@@ -106,6 +113,30 @@ def config_from_mapping(data: Mapping[str, Any], source: str = "config") -> RatS
     return RatSlamConfig(**kw)
 
 
+def view_camera(params: LocalViewParams, down_camera: CameraParams | None) -> CameraParams | None:
+    """The down camera the local view uses (None: the front camera), from ``params.camera``.
+
+    "auto" takes the down camera when the flight has one; "down" without one is an error.
+    """
+    if params.camera == "front":
+        return None
+    if params.camera == "down" and down_camera is None:
+        raise InputError('local view: camera = "down", but the flight has no down-camera frames '
+                         '(record them with [down_camera] enabled = true)')
+    return down_camera
+
+
+def dataset_down_camera(dataset: Dataset) -> CameraParams | None:
+    """The down camera of a dataset with down frames: its recorded [down_camera] settings,
+    else Hector's downward camera (:data:`slam.world.DOWN_CAMERA`, e.g. for a bag)."""
+    if dataset.down_frames is None:
+        return None
+    recorded = dataset.metadata.get("config", {}).get("down_camera") if isinstance(dataset.metadata, dict) else None
+    if isinstance(recorded, Mapping):
+        return params_from_mapping(CameraParams, {**asdict(DOWN_CAMERA), **recorded}, "dataset [down_camera]")
+    return DOWN_CAMERA
+
+
 def rmse_m(gt_xyz_m: NDArray, est_xyz_m: NDArray) -> float:
     """eq. (32): sqrt(mean |GT_i - EP_i|^2) over the estimates, no alignment."""
     d = np.asarray(gt_xyz_m, dtype=np.float64) - np.asarray(est_xyz_m, dtype=np.float64)
@@ -131,9 +162,10 @@ class RatSlam:
     """The loop's state: local view, two pose-cell networks, the experience map."""
 
     def __init__(self, config: RatSlamConfig | None = None, start_xyz_m=(0.0, 0.0, 0.0),
-                 start_yaw_rad: float = 0.0) -> None:
+                 start_yaw_rad: float = 0.0, down_camera: CameraParams | None = None) -> None:
         self.config = cfg = config if config is not None else RatSlamConfig()
-        self.local_view = LocalView(cfg.local_view)
+        self.local_view = LocalView(cfg.local_view, view_camera(cfg.local_view, down_camera))
+        self._last_odometry: tuple[NDArray, float, float] | None = None
         self.net_xyz = PoseCellNetwork(cfg.pose_cells_xyz)
         self.net_yaw = PoseCellNetwork(cfg.pose_cells_yaw)
         self.dt_s = self.net_xyz.neuron.dt_s
@@ -146,7 +178,8 @@ class RatSlam:
         self.net_yaw.inject_packet(c_yaw, 2.0)
         self.start_yaw_rad = float(start_yaw_rad)
         grid = list(cfg.pose_cells_xyz.shape) + [self.n_theta]
-        self.em = ExperienceMap(grid, cfg.experience_map, start_xyz_m=start_xyz_m, start_yaw_rad=start_yaw_rad)
+        self.em = ExperienceMap(grid, cfg.experience_map, start_xyz_m=start_xyz_m, start_yaw_rad=start_yaw_rad,
+                                heading_axis=3)
         self.steps = 0
         # settle the packets before the first frame (200 ms of neuron time, counted)
         for net in (self.net_xyz, self.net_yaw):
@@ -160,14 +193,37 @@ class RatSlam:
         return self.start_yaw_rad + self.net_yaw.pose_cells()[2] * 2.0 * math.pi / self.n_theta
 
     def process_frame(self, image: NDArray[np.uint8], velocity_body_m_s: NDArray, yaw_rate_rad_s: float,
-                      frame_period_s: float, timing: dict[str, float] | None = None):
-        """One camera frame; returns ((x, y, z), yaw) of the estimate."""
+                      frame_period_s: float, timing: dict[str, float] | None = None,
+                      down_image: NDArray[np.uint8] | None = None):
+        """One camera frame; returns ((x, y, z), yaw) of the estimate at this frame's time.
+
+        ``velocity_body_m_s`` and ``yaw_rate_rad_s`` arrive with the frame and drive the
+        pose cells over the next ``frame_period_s``; the experience map integrates the
+        interval that ends at this frame (trapezoid of the last and this sample), so the
+        estimate is the odometry up to the frame, not one frame ahead of it (the plain
+        odometry integrates the same way: without a loop closure the two are equal).
+        """
         cfg = self.config
         t0 = time.perf_counter()
-        view = self.local_view.observe(image)
-        t1 = time.perf_counter()
-        n_steps = max(int(round(frame_period_s / self.dt_s)), 0)
         v = np.asarray(velocity_body_m_s, dtype=np.float64)
+        if self._last_odometry is not None:
+            v_last, rate_last, period_last = self._last_odometry
+            self.em.integrate(0.5 * (v_last + v) * period_last, 0.5 * (rate_last + yaw_rate_rad_s) * period_last)
+        self._last_odometry = (v, float(yaw_rate_rad_s), float(frame_period_s))
+        if self.local_view.heading_invariant:
+            if down_image is None:
+                raise InputError("slam: the local view uses the down camera, but this frame has no down image")
+            est_xyz, est_yaw = self.em.current_pose()   # the estimate's heading and height, never the truth
+            view = self.local_view.observe_down(down_image, est_yaw, float(est_xyz[2]))
+        else:
+            view = self.local_view.observe(image)
+        t1 = time.perf_counter()
+        # the packets as the last frame's steps left them: the pose at this frame's time
+        pc = np.concatenate([self.net_xyz.pose_cells(), self.net_yaw.pose_cells()[2:3]])
+        self.em.match(pc, view.template_id, heading_free=self.local_view.heading_invariant)
+        pose = self.em.current_pose()
+        t2 = time.perf_counter()
+        n_steps = max(int(round(frame_period_s / self.dt_s)), 0)
         age = self.local_view.n_templates - 1 - view.template_id
         inject = (cfg.ratslam.inject_familiar_views and not view.is_new
                   and age >= cfg.ratslam.inject_min_age_templates)
@@ -190,15 +246,11 @@ class RatSlam:
         if view.is_new:
             self.net_xyz.learn_view(view.template_id)
             self.net_yaw.learn_view(view.template_id)
-        t2 = time.perf_counter()
-        pc = np.concatenate([self.net_xyz.pose_cells(), self.net_yaw.pose_cells()[2:3]])
-        self.em.update(v * frame_period_s, yaw_rate_rad_s * frame_period_s, pc, view.template_id)
-        pose = self.em.current_pose()
         t3 = time.perf_counter()
         if timing is not None:
             timing["view_match"] = timing.get("view_match", 0.0) + t1 - t0
-            timing["pose_cells"] = timing.get("pose_cells", 0.0) + t2 - t1
-            timing["experience_map"] = timing.get("experience_map", 0.0) + t3 - t2
+            timing["experience_map"] = timing.get("experience_map", 0.0) + t2 - t1
+            timing["pose_cells"] = timing.get("pose_cells", 0.0) + t3 - t2
         return pose
 
 
@@ -206,7 +258,9 @@ def run_ratslam(dataset: Dataset, config: RatSlamConfig | None = None, progress:
     """Run the loop over a dataset; returns the estimate, the odometry reference and the counters."""
     t_wall = time.perf_counter()
     gt_xyz, gt_yaw = dataset.position_xyz_m, dataset.yaw_rad
-    slam = RatSlam(config, start_xyz_m=gt_xyz[0], start_yaw_rad=float(gt_yaw[0]))
+    slam = RatSlam(config, start_xyz_m=gt_xyz[0], start_yaw_rad=float(gt_yaw[0]),
+                   down_camera=dataset_down_camera(dataset))
+    down = dataset.down_frames if slam.local_view.heading_invariant else None
     n = len(dataset)
     t = dataset.t_s
     est_xyz = np.empty((n, 3))
@@ -220,7 +274,8 @@ def run_ratslam(dataset: Dataset, config: RatSlamConfig | None = None, progress:
     for i in frames:
         period = float(t[i + 1] - t[i]) if i + 1 < n else 0.0
         (xyz, yaw) = slam.process_frame(dataset.frames[i], dataset.velocity_body_m_s[i],
-                                         float(dataset.yaw_rate_rad_s[i]), period, timing)
+                                         float(dataset.yaw_rate_rad_s[i]), period, timing,
+                                         down_image=None if down is None else down[i])
         est_xyz[i], est_yaw[i] = xyz, yaw
     odo_xyz, odo_yaw = integrate_odometry(dataset.odometry, gt_xyz[0], float(gt_yaw[0]))
     wall = time.perf_counter() - t_wall
@@ -236,6 +291,7 @@ def run_ratslam(dataset: Dataset, config: RatSlamConfig | None = None, progress:
         "loop_closures": int(slam.em.loop_closures),
         "experiences": int(slam.em.n_experiences),
         "view_templates": int(slam.local_view.n_templates),
+        "view_camera": "down" if slam.local_view.heading_invariant else "front",
         "frames": int(n),
         "flight_time_s": flight,
         "wall_time_s": wall,

@@ -90,8 +90,9 @@ def test_without_loop_nothing_is_relaxed_and_map_is_dead_reckoning():
 
 
 def test_score_below_s_max_moves_to_experience_and_same_experience_stays():
-    # a 4 m loop: shorter than the default min_loop_length_m, so use the paper's rule (0)
-    em = ExperienceMap((10, 10, 10, 36), ExperienceMapParams(min_loop_length_m=0.0))
+    # a 4 m loop: shorter than the default min_loop_length_m, so use the paper's rule (0);
+    # and OpenRatSLAM's one-cell match (mu_p = 1), which the scores below are written for
+    em = ExperienceMap((10, 10, 10, 36), ExperienceMapParams(mu_p=1.0, min_loop_length_m=0.0))
     em.update([0, 0, 0], 0.0, [0, 0, 0, 0], 0)
     em.update([1, 0, 0], 0.0, [1.5, 0, 0, 0], 1)
     em.update([1, 0, 0], 0.0, [3.0, 0, 0, 0], 2)
@@ -156,7 +157,7 @@ def test_a_match_closes_a_loop_only_after_min_loop_length():
 
 def test_heading_free_match_ignores_the_heading_axis_and_keeps_the_heading():
     # home facing 90 degrees away from the departure (T4's return): 9 heading cells off
-    p = ExperienceMapParams(min_loop_length_m=0.0)
+    p = ExperienceMapParams(mu_p=1.0, min_loop_length_m=0.0)
     steps = [([0, 0, 0], 0.0, [0, 0, 0, 0], 0), ([3, 0, 0], 0.0, [3, 0, 0, 0], 1),
              ([0, 0, 0], -math.pi / 2, [3, 0, 0, 27], 2),
              ([0, -2.8, 0], 0.0, [0.2, 0, 0, 27], 0)]   # body right is world -x at yaw -90 deg
