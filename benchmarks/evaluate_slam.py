@@ -2,10 +2,12 @@
 
     .venv/bin/python benchmarks/evaluate_slam.py [--seed 0] [--trajectories T1 T2 ...] [--out reports/slam]
 
-For each trajectory: simulate the flight (default world and Hector noise), run
+For each trajectory: simulate the flight (default world and Hector noise, with Hector's
+downward camera recorded too, which the local view then uses), run
 `slam.ratslam.run_ratslam`, write the run folder under --out, and print a markdown
 table of RMSE (eq. 32, no alignment) beside the plain odometry and the paper's figure.
-Writes OUT/summary.json.
+Writes OUT/summary.json. ``--front-camera`` records no down camera (the front-camera
+local view of the paper).
 """
 
 from __future__ import annotations
@@ -14,11 +16,13 @@ import argparse
 import json
 import resource
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from hwsim.io import atomic_write_text
-from slam.datasets import simulate
+from slam.datasets import SimulationConfig, simulate
 from slam.ratslam import run_ratslam, write_run
+from slam.world import DOWN_CAMERA
 
 PAPER_RMSE_M = {"T1": 0.39, "T2": 2.95, "T3": 4.61, "T4": 1.03, "T5": 0.65, "T6": 1.49}
 
@@ -28,14 +32,17 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--trajectories", nargs="+", default=list(PAPER_RMSE_M))
     ap.add_argument("--out", type=Path, default=Path("reports/slam"))
+    ap.add_argument("--front-camera", action="store_true", help="record no down camera: front-camera views")
     args = ap.parse_args()
+    sim_config = SimulationConfig(down_camera=replace(DOWN_CAMERA, enabled=not args.front_camera))
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
-    print("| trajectory | RMSE SLAM [m] | RMSE odometry [m] | paper [m] | loop closures | experiences | RTF | frame [ms]: view / pose cells / map |")
-    print("|---|---:|---:|---:|---:|---:|---:|---|")
+    print("| trajectory | RMSE SLAM [m] | RMSE odometry [m] | paper [m] | loop closures | experiences | "
+          "templates | RTF | frame [ms]: view / pose cells / map |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---|")
     for name in args.trajectories:
         t0 = time.perf_counter()
-        ds = simulate(name, seed=args.seed, progress=False)
+        ds = simulate(name, seed=args.seed, config=sim_config, progress=False)
         t_render = time.perf_counter() - t0
         res = run_ratslam(ds, progress=False)
         write_run(res, args.out / f"{name}-seed{args.seed}", overwrite=True)
@@ -46,7 +53,8 @@ def main() -> None:
         m.update(paper_rmse_m=PAPER_RMSE_M.get(name), time_per_frame_ms=per_frame_ms)
         rows.append(m)
         print(f"| {name} | {m['rmse_m']:.2f} | {m['odometry_rmse_m']:.2f} | {PAPER_RMSE_M.get(name, float('nan')):.2f} "
-              f"| {m['loop_closures']} | {m['experiences']} | {m['real_time_factor']:.2f} | "
+              f"| {m['loop_closures']} | {m['experiences']} | {m['view_templates']} ({m['view_camera']}) | "
+              f"{m['real_time_factor']:.2f} | "
               f"{per_frame_ms['view_match']:.1f} / {per_frame_ms['pose_cells']:.1f} / {per_frame_ms['experience_map']:.1f} |",
               flush=True)
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

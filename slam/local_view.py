@@ -21,12 +21,16 @@ by the mean absolute difference over the whole patch, at circular shifts of up t
 of the estimated heading, as the column shifts absorb a small rotation of the front
 camera. Why: the front camera sees a place again only when the drone faces the way it
 faced before, and the paper's flights come home facing elsewhere (T4 lands facing -y
-after leaving facing +x, T2 40 degrees off); its column profiles also do not separate
-places in the repetitive world (T4, seed 0: of the 257 frames that matched a template
-made 3 s or more earlier, 2 were within 2 m of where it was made; median 20 m). The
-ground under the drone is the same whichever way it faces, and in the repetitive world
-ring patches of places 1-2.5 m apart differ by at least 0.029 while a revisit of the
-same place differs by 0.009-0.023 (median) at the same height.
+after leaving facing +x, T2 40 degrees off; the launch seen again differs from the
+launch templates by 0.031-0.062 on T4, twice the threshold); its column profiles also
+do not separate places in the repetitive world (T4, seed 0: of the 257 frames that
+matched a template made 3 s or more earlier, 2 were within 2 m of where it was made;
+median 20 m). The ground under the drone is the same whichever way it faces: on the
+return of T2 and T4 ring patches of the launch place differ from its templates by
+0.016-0.020 (median), and at the 4 m cruise height places 1-2.5 m apart differ by
+0.027 or more. The ground texture repeats every 4 m (the world's ground tile), so the
+view alone cannot tell a place from one a tile away; the experience map's packet
+distance and distance gate do.
 
 References
 ----------
@@ -81,8 +85,11 @@ class LocalViewParams:
         for down templates); 3 of 36 is 30 degrees, far more than the heading error of
         the gyroscope over a flight (3.4 degrees at the end of T4, seed 0).
     down_template_threshold : like ``new_template_threshold``, for down templates. 0.022:
-        on T2 and T4 (seed 0) the same place seen again at the same height differs by
-        0.009-0.023 (median), places 1-2.5 m apart by 0.029 or more.
+        on the return of T2 and T4 (seeds 0 and 1, above 1.5 m) the launch place seen
+        again differs from its templates by 0.016-0.020 (median), while places 1-2.5 m
+        apart differ by 0.027 or more at their 4 m cruise height. From higher up the view
+        changes more slowly (T6 at 8 m: 0.017 for 1-2.5 m); there the experience map's
+        packet distance and gate tell the places apart.
     """
 
     profile_width_px: int = 60
@@ -248,7 +255,7 @@ def ring_patch(image: np.ndarray, yaw_rad: float, height_m: float, camera: Camer
     outer ring (at low height the nadir leaves the image and the centre stops at the
     border). Bearing phi (from world east, counter-clockwise) is at body angle
     phi - yaw, drawn at (u - rho sin, v - rho cos) of it. Each cell is the mean of
-    ring_samples^2 nearest-pixel samples; the patch is normalised to mean
+    ring_samples^2 bilinear samples; the patch is normalised to mean
     ``profile_mean`` like a front profile.
     """
     img = _check_image(image, 2)
@@ -266,9 +273,16 @@ def ring_patch(image: np.ndarray, yaw_rad: float, height_m: float, camera: Camer
     k = p.ring_samples
     rho = (np.arange(p.ring_count * k) + 0.5) * (rho_max / (p.ring_count * k))
     body = (np.arange(p.bearing_count * k) + 0.5) * (2.0 * math.pi / (p.bearing_count * k)) - yaw_rad
-    u = np.rint(u0 - rho[:, None] * np.sin(body)[None, :]).astype(np.intp)
-    v = np.rint(v0 - rho[:, None] * np.cos(body)[None, :]).astype(np.intp)
-    samples = img[v, u].astype(np.float64) / 255.0
+    u = u0 - rho[:, None] * np.sin(body)[None, :]
+    v = v0 - rho[:, None] * np.cos(body)[None, :]
+    # bilinear: the ground texture is finer than 2 px at 4 m, and nearest-pixel samples
+    # of a turned image alias (a 90 degree turn: 0.011 against 0.005 here)
+    ui, vi = np.floor(u).astype(np.intp), np.floor(v).astype(np.intp)
+    fu, fv = u - ui, v - vi
+    ui1, vi1 = np.minimum(ui + 1, w_px - 1), np.minimum(vi + 1, h_px - 1)
+    g = img.astype(np.float64) / 255.0
+    samples = ((1 - fv) * ((1 - fu) * g[vi, ui] + fu * g[vi, ui1])
+               + fv * ((1 - fu) * g[vi1, ui] + fu * g[vi1, ui1]))
     patch = samples.reshape(p.ring_count, k, p.bearing_count, k).mean(axis=(1, 3))
     if p.profile_mean > 0:
         mean = patch.mean()

@@ -257,3 +257,18 @@ def test_literal_eq31_also_relaxes_with_a_small_rate():
     raw, truth = _fly_square(ExperienceMapParams(relaxation_loops=0))
     lit, _ = _fly_square(ExperienceMapParams(normalise_by_links=False, correction_rate=0.2), extra_loops=3000)
     assert _rmse(lit, truth) < 0.5 * _rmse(raw, truth)
+
+
+def test_default_match_needs_the_same_view_and_packets_within_two_cells():
+    # mu_p = 0.5, s_max = 1: the packets may be up to 2 cells apart (drift without view
+    # injection); a different view never matches
+    p = ExperienceMapParams(min_loop_length_m=0.0, max_match_distance_m=math.inf)
+    assert p.mu_p * 2.0 == pytest.approx(p.s_max)
+    for offset, view, matches in [(1.9, 0, True), (2.1, 0, False), (0.0, 5, False)]:
+        em = ExperienceMap((100, 100, 10, 36), p)
+        em.update([0, 0, 0], 0.0, [0, 0, 0, 0], 0)
+        em.update([5, 0, 0], 0.0, [5, 0, 0, 0], 1)
+        em.update([0, 5, 0], 0.0, [5, 5, 0, 0], 2)
+        r = em.update([-5 + offset, -5, 0], 0.0, [offset, 0, 0, 0], view)
+        assert (r.experience_id == 0 and r.loop_closure) == matches, (offset, view)
+        assert r.created == (not matches)

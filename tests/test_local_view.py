@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
 from hwsim.errors import MemslamError, ParameterError
 from hwsim.params import params_from_mapping
 from slam.errors import InputError
-from slam.local_view import LocalView, LocalViewParams, intensity_profile, match_profile
+from slam.local_view import (LocalView, LocalViewParams, intensity_profile, match_profile, match_ring_patch,
+                             ring_patch)
+from slam.world import DOWN_CAMERA, WorldParams, make_world, render
 
 
 def _scene(seed: int, h: int = 240, w: int = 320) -> np.ndarray:
@@ -111,7 +115,9 @@ def test_bad_images_raise_one_line_input_error(bad):
 
 @pytest.mark.parametrize("key, value", [("profile_width_px", 1), ("shift_range_px", 31), ("shift_range_px", 2.5),
                                         ("new_template_threshold", 0.0), ("activity_decay", 1.0),
-                                        ("row_stop_frac", 1.5), ("profile_mean", float("inf"))])
+                                        ("row_stop_frac", 1.5), ("profile_mean", float("inf")),
+                                        ("camera", "side"), ("bearing_shift_range", 19), ("ring_count", 0),
+                                        ("ring_radius_frac", 1.2), ("down_template_threshold", -1.0)])
 def test_bad_parameters_name_the_key(key, value):
     with pytest.raises(ParameterError, match=key):
         params_from_mapping(LocalViewParams, {key: value}, "cfg.toml [local_view]")
@@ -158,3 +164,71 @@ def test_params_round_trip_through_toml(tmp_path):
 
     p = LocalViewParams(profile_width_px=80, shift_range_px=6, new_template_threshold=0.02, activity_decay=0.9)
     assert load_params(LocalViewParams, save_params(p, tmp_path / "c.toml", "local_view"), "local_view") == p
+
+
+# --------------------------------------------------------------------------------------
+# down-camera ring templates
+
+@pytest.fixture(scope="module")
+def ground():
+    """The default (repetitive) world of seed 0, and a down-camera view of it at 4 m."""
+    world = make_world(WorldParams(), seed=0)
+    return world, lambda x, y, yaw: render(world, DOWN_CAMERA, (x, y, 4.0), yaw)
+
+
+def test_ring_patch_is_the_same_whichever_way_the_drone_faces(ground):
+    _, view = ground
+    p = LocalViewParams()
+    ref = ring_patch(view(1.0, 2.0, 0.0), 0.0, 4.0, DOWN_CAMERA, p)
+    assert ref.shape == (p.ring_count, p.bearing_count)
+    assert ref.mean() == pytest.approx(p.profile_mean)
+    for yaw in (math.pi / 2, -2.1, math.pi):
+        turned = ring_patch(view(1.0, 2.0, yaw), yaw, 4.0, DOWN_CAMERA, p)
+        d, s = match_ring_patch(turned, ref[None], p.bearing_shift_range)
+        # nearest-pixel sampling of a rotated image: measured 0.003-0.006, well below the
+        # threshold; the image itself is turned by yaw (an unturned patch is far off)
+        unturned = ring_patch(view(1.0, 2.0, yaw), 0.0, 4.0, DOWN_CAMERA, p)
+        d_un, _ = match_ring_patch(unturned, ref[None], p.bearing_shift_range)
+        print(f"yaw {yaw:+.2f}: difference {d[0]:.4f} at shift {s[0]}; not turned {d_un[0]:.4f}")
+        assert d[0] < 0.5 * p.down_template_threshold and s[0] == 0
+        assert d_un[0] > p.down_template_threshold
+
+
+def test_heading_error_is_absorbed_by_the_bearing_shift(ground):
+    _, view = ground
+    p = LocalViewParams()
+    ref = ring_patch(view(1.0, 2.0, 0.0), 0.0, 4.0, DOWN_CAMERA, p)
+    # the estimate's heading is 20 degrees short: the patch is the template turned by 2 bearings
+    img = view(1.0, 2.0, 1.0)
+    d, s = match_ring_patch(ring_patch(img, 1.0 - math.radians(20.0), 4.0, DOWN_CAMERA, p), ref[None], 3)
+    assert s[0] == -2 and d[0] < 0.5 * p.down_template_threshold
+    d0, _ = match_ring_patch(ring_patch(img, 1.0 - math.radians(20.0), 4.0, DOWN_CAMERA, p), ref[None], 0)
+    assert d0[0] > p.down_template_threshold       # without the shifts it would not match
+
+
+def test_down_templates_tell_places_a_metre_apart(ground):
+    _, view = ground
+    lv = LocalView(LocalViewParams(), DOWN_CAMERA)
+    first = lv.observe_down(view(1.0, 2.0, 0.3), 0.3, 4.0)
+    assert first.is_new and lv.heading_invariant
+    again = lv.observe_down(view(1.0, 2.0, -1.2), -1.2, 4.0)
+    assert (again.template_id, again.is_new) == (0, False)
+    for dx, dy in [(1.0, 0.0), (0.0, -1.0), (1.5, 1.5), (-2.0, 0.5)]:
+        r = lv.observe_down(view(1.0 + dx, 2.0 + dy, 0.0), 0.0, 4.0)
+        print(f"moved ({dx}, {dy}) m: difference {r.difference:.4f}")
+        assert r.is_new
+    # the repetitive world's ground repeats every ground_tile_m: 4 m away looks the same
+    tile = WorldParams().ground_tile_m
+    alias = lv.observe_down(view(1.0 + tile, 2.0, 0.0), 0.0, 4.0)
+    assert (alias.template_id, alias.is_new) == (0, False)
+
+
+def test_down_view_refuses_front_frames_and_bad_estimates(ground):
+    _, view = ground
+    with pytest.raises(InputError, match="observe_down"):
+        LocalView(LocalViewParams(), DOWN_CAMERA).observe(view(0.0, 0.0, 0.0))
+    with pytest.raises(InputError, match="down_camera"):
+        LocalView().observe_down(view(0.0, 0.0, 0.0), 0.0, 4.0)
+    with pytest.raises(InputError, match="finite") as info:
+        LocalView(LocalViewParams(), DOWN_CAMERA).observe_down(view(0.0, 0.0, 0.0), float("nan"), 4.0)
+    assert "\n" not in str(info.value)
