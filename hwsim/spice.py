@@ -60,11 +60,19 @@ class SpiceOptions:
     max_step_s : largest time step ngspice may take (s); spike times are located
         between accepted points, so this bounds their interpolation error.
     reltol, abstol_a, vntol_v : ngspice tolerances (relative, A, V).
+    chgtol_c : ngspice's charge tolerance (C). The truncation-error bound of a capacitor
+        is reltol x max(|q|, chgtol) per step, so chgtol sets an absolute floor: near
+        C V_th it bounds a membrane's error in volts instead of relative to V, which
+        after a reset (V near 0) would force ~1 ns steps for no accuracy gain.
+        The default is ngspice's own (1e-14 C).
     edge_s : rise time of each step of the piecewise-constant stimulus (s); the ramp is
         centred on the sample boundary, so the delivered charge is exact.
     r_switch_ohm : on-resistance of the reset switch (ohm).
     v_release_v : the switch reopens at v_reset + v_release_v (V). It reopens whenever
         the input current is below v_release_v / r_switch_ohm (100 uA by default).
+    comparator_gain : gain of the comparator that drives the reset switch (V/V): ngspice
+        lets a switch's control overshoot its threshold by up to 50 mV per step, which
+        is 50 mV / gain of membrane (see ``netlists/mlif_neuron.lib``).
     """
 
     max_step_s: float = 10e-6
@@ -74,6 +82,8 @@ class SpiceOptions:
     edge_s: float = 10e-9
     r_switch_ohm: float = 0.01
     v_release_v: float = 1e-6
+    chgtol_c: float = 1e-14
+    comparator_gain: float = 1e5
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -134,12 +144,13 @@ def neuron_params_text(n: NeuronParams, m: MemristorParams, opts: SpiceOptions,
     """Instance parameters of ``mlif_neuron``."""
     v0 = n.v_reset_v if v0_v is None else v0_v
     return (f"c={fmt(n.c_f)} v_th={fmt(n.v_th_v)} v_reset={fmt(n.v_reset_v)} v0={fmt(v0)} "
-            f"{memristor_params_text(m, phi0_v_s)} r_sw={fmt(opts.r_switch_ohm)} v_rel={fmt(opts.v_release_v)}")
+            f"{memristor_params_text(m, phi0_v_s)} r_sw={fmt(opts.r_switch_ohm)} v_rel={fmt(opts.v_release_v)} "
+            f"g_cmp={fmt(opts.comparator_gain)}")
 
 
 def options_text(opts: SpiceOptions) -> str:
     return (f".options method=gear reltol={fmt(opts.reltol)} abstol={fmt(opts.abstol_a)} "
-            f"vntol={fmt(opts.vntol_v)}\n")
+            f"vntol={fmt(opts.vntol_v)} chgtol={fmt(opts.chgtol_c)}\n")
 
 
 def pwl_current(samples_a: ArrayLike, dt_s: float, edge_s: float) -> str:

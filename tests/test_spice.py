@@ -119,3 +119,34 @@ def test_custom_parameters_reach_the_deck():
     tau = 10e3 * 4.5e-7
     first = tau * np.log(0.04 / (0.04 - 0.03))
     assert tr.spike_times_s[0] == pytest.approx(first, abs=0.05e-3)
+
+
+def _two_memristors_deck(m: MemristorParams, phi0_v_s: float = 0.0) -> str:
+    # +1 V for 1 s (past R_ON), -1 V for 2 s (back through, past R_OFF), +1 V for 1 s
+    pwl = "PWL(0 0 1e-6 1 1 1 1.000002 -1 3 -1 3.000002 1 4 1)"
+    params = spice.memristor_params_text(m, phi0_v_s)
+    return ("* hp_memristor (B-sources) and hp_memristor_x (XSPICE) side by side\n"
+            ".options method=gear reltol=1e-7 abstol=1e-15 vntol=1e-9\n"
+            + spice.library_text("hp_memristor.lib")
+            + f"V1 p1 0 {pwl}\nV2 p2 0 {pwl}\n"
+            + f"X1 p1 0 hp_memristor {params}\nX2 p2 0 hp_memristor_x {params}\n"
+            + ".save i(v1) i(v2) v(x1.m) v(x2.m) v(x1.phi)\n"
+            + ".tran 1e-3 4 0 1e-3 uic\n.end\n")
+
+
+@pytest.mark.parametrize("phi0", [0.0, 0.2])
+def test_compiled_memristor_equals_the_reference_through_both_bounds(phi0):
+    m = MemristorParams()
+    vec = spice.run_deck(_two_memristors_deck(m, phi0))
+    m_ref, m_x = vec["x1.m"][1:], vec["x2.m"][1:] * m.r_on_ohm  # x2.m holds M / R_ON
+    # the drive takes the device to R_ON, then to R_OFF, and back: both bounds are hit
+    assert m_ref.min() == pytest.approx(m.r_on_ohm, rel=1e-9)
+    assert m_ref.max() == pytest.approx(m.r_off_ohm, rel=1e-9)
+    np.testing.assert_allclose(m_x, m_ref, rtol=1e-7)
+    i1, i2 = vec["v1#branch"][1:], vec["v2#branch"][1:]
+    np.testing.assert_allclose(i2, i1, rtol=1e-6, atol=1e-6 * np.abs(i1).max())
+    # and both follow eq. (11) of the flux the reference integrated
+    phi = vec["x1.phi"][1:]
+    k = m.k_ohm_per_c
+    eq11 = np.minimum(np.sqrt(np.maximum(2 * k * phi + m.m0_ohm**2, m.r_on_ohm**2)), m.r_off_ohm)
+    np.testing.assert_allclose(m_x, eq11, rtol=1e-7)
