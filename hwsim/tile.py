@@ -5,13 +5,24 @@ The circuit of a tile of R rows x C columns:
 - row drivers: voltage sources, V_read during a pulse of t_pulse after each spike of the
   row (pulses that touch merge), 0 V otherwise; edges are ramps centred on the pulse ends,
   so the flux a device sees per pulse is exactly V_read t_pulse;
-- the crossbar: two HP memristors per cell (``netlists/hp_memristor.lib``), G+ from the
-  row to the column's positive line and G- to its negative line, each programmed to
-  M(0) = 1/G (the conductances of :class:`hwsim.crossbar.Crossbar`);
+- the crossbar: two HP memristors per cell (``hp_memristor_x`` of
+  ``netlists/hp_memristor.lib``: the flux-controlled device of eq. (11) from compiled
+  XSPICE blocks, about 4x cheaper per Newton iteration than the B-source reference
+  ``hp_memristor``, which the neurons keep), G+ from the row to the column's positive
+  line and G- to its negative line, each programmed to M(0) = 1/G (the conductances of
+  :class:`hwsim.crossbar.Crossbar`);
 - sensing: each column line is held at virtual ground by a 0 V source (an ideal current
   conveyor), which is how a cell sees V_read and not V_read minus the membrane voltage;
   the column's neuron receives gain x (I+ - I-) from a current-controlled current source;
-- one MLIF neuron per column (``netlists/mlif_neuron.lib``).
+- one MLIF neuron per column (``netlists/mlif_neuron.lib``), its reset switch driven by a
+  comparator so that ngspice closes it at the threshold crossing itself.
+
+What ngspice spends its time on (measured, ``benchmarks/bench_tile_spice.py``): the
+Newton iterations of the crossbar's 2 R C devices, repeated at every time point of every
+neuron reset (a 9 ns RC discharge resolved in tens of steps) and pulse edge. Hence the
+tile's own settings (:func:`tile_options`): ngspice's charge tolerance at 50 C V_th, so
+that a discharging membrane is held to ~1 uV per step instead of to 1e-6 of its own
+(vanishing) voltage; and compiled devices.
 
 Two physical facts decide whether the behavioural tile equals this circuit:
 
@@ -63,6 +74,8 @@ __all__ = [
     "simulate_tile_behavioural",
     "simulate_tile_spice",
     "read_charge_c",
+    "tile_options",
+    "charge_at",
 ]
 
 _MAX_TEXT = 200
@@ -235,6 +248,21 @@ def auto_gain(gp_s: ArrayLike, gm_s: ArrayLike, v_read_v: float, target_a: float
     return target_a / worst if worst > 0 else 1.0
 
 
+def tile_options(neuron: NeuronParams | None = None, dt_s: float = 1e-3, **overrides: float) -> SpiceOptions:
+    """ngspice settings of a tile deck for a neuron (C, V_th) on a ``dt_s`` step grid.
+
+    Maximum step dt / 20 (50 us at 1 ms; spike times no longer depend on it, because the
+    comparator makes ngspice step onto each threshold crossing), reltol 1e-6, and a charge
+    tolerance of 50 C V_th: the truncation-error floor reltol x chgtol is then 50 reltol V_th
+    (1 uV, the reset switch's release margin) of membrane per step.
+    """
+    n = neuron if neuron is not None else NeuronParams()
+    base = dict(max_step_s=dt_s / 20, reltol=1e-6, chgtol_c=50.0 * n.c_f * n.v_th_v,
+                edge_s=min(10e-9, dt_s / 1000))
+    base.update(overrides)
+    return SpiceOptions(**base)
+
+
 def tile_deck(gp_s: ArrayLike, gm_s: ArrayLike, times_s: ArrayLike, rows: ArrayLike, *, duration_s: float,
               drive: TileDrive | None = None, neuron: NeuronParams | None = None,
               memristor: MemristorParams | None = None, options: SpiceOptions | None = None,
@@ -244,7 +272,7 @@ def tile_deck(gp_s: ArrayLike, gm_s: ArrayLike, times_s: ArrayLike, rows: ArrayL
     gp, gm = _check_conductances(gp_s, gm_s, m)
     d = drive if drive is not None else TileDrive()
     n = neuron if neuron is not None else NeuronParams(dt_s=d.dt_s)
-    o = options if options is not None else SpiceOptions()
+    o = options if options is not None else tile_options(n, d.dt_s)
     check_text(title, "title")
     if not (isinstance(duration_s, (int, float)) and math.isfinite(duration_s) and duration_s > 0):
         raise ParameterError(f"duration_s must be a positive number, got {duration_s!r}")
@@ -289,7 +317,7 @@ def tile_deck(gp_s: ArrayLike, gm_s: ArrayLike, times_s: ArrayLike, rows: ArrayL
         for j in range(n_cols):
             for tag, g in (("p", gp[i, j]), ("m", gm[i, j])):
                 m0 = min(max(1.0 / g, m.r_on_ohm), m.r_off_ohm)
-                lines.append(f"X{tag}{i}_{j} r{i} c{tag}{j} hp_memristor r_on={fmt(m.r_on_ohm)} "
+                lines.append(f"X{tag}{i}_{j} r{i} c{tag}{j} hp_memristor_x r_on={fmt(m.r_on_ohm)} "
                              f"r_off={fmt(m.r_off_ohm)} m0={fmt(m0)} mu_v={fmt(m.mu_v_m2_per_v_s)} "
                              f"d={fmt(m.d_m)} phi0=0.0")
     lines.append("* sensing and neurons")
@@ -428,6 +456,21 @@ def equivalence_case(n: int, duration_s: float, seed: int, target_a: float = 80e
     return gp, gm, counts, drive
 
 
+def charge_at(t_s: NDArray, i_a: NDArray, at_s: NDArray) -> NDArray[np.float64]:
+    """Charge int_0^t i dt of a sampled current at the times ``at_s`` (C).
+
+    Piecewise-cubic Hermite (PCHIP) through ngspice's points: fourth-order where the
+    current is smooth, and monotone (no overshoot) across the pulse edges and the kink
+    where a device reaches R_ON. The trapezoidal rule is second order: with 50 us steps
+    it misread the read-disturbed column currents by ~1.8e-4 of their largest value.
+    """
+    from scipy.interpolate import PchipInterpolator
+
+    keep = np.concatenate(([True], np.diff(t_s) > 0))  # ngspice may repeat a time point
+    q = PchipInterpolator(t_s[keep], i_a[keep], extrapolate=True).antiderivative()
+    return q(at_s) - q(t_s[0])
+
+
 def simulate_tile_spice(gp_s: ArrayLike, gm_s: ArrayLike, counts: ArrayLike, *, drive: TileDrive | None = None,
                         neuron: NeuronParams | None = None, memristor: MemristorParams | None = None,
                         options: SpiceOptions | None = None) -> TileResult:
@@ -437,7 +480,7 @@ def simulate_tile_spice(gp_s: ArrayLike, gm_s: ArrayLike, counts: ArrayLike, *, 
     m = memristor if memristor is not None else MemristorParams()
     d = drive if drive is not None else TileDrive()
     n = dataclasses.replace(neuron if neuron is not None else NeuronParams(), dt_s=d.dt_s)
-    o = options if options is not None else SpiceOptions()
+    o = options if options is not None else tile_options(n, d.dt_s)
     c = np.asarray(counts)
     k, r = np.nonzero(c)
     order = np.argsort(k, kind="stable")
@@ -458,8 +501,7 @@ def simulate_tile_spice(gp_s: ArrayLike, gm_s: ArrayLike, counts: ArrayLike, *, 
     closed = 0.5 * o.v_release_v / o.r_switch_ohm
     for j in range(n_cols):
         i_diff = vec[f"vsp{j}#branch"] - vec[f"vsm{j}#branch"]
-        q = np.concatenate(([0.0], np.cumsum(0.5 * (i_diff[1:] + i_diff[:-1]) * np.diff(t))))
-        i_col[:, j] = np.diff(np.interp(edges, t, q)) / d.t_pulse_s
+        i_col[:, j] = np.diff(charge_at(t, i_diff, edges)) / d.t_pulse_s
         v = vec[f"n{j}"]
         i_sw = vec[f"v.xn{j}.vrst#branch"]
         spikes.append(detect_resets(t, v, i_sw, n.v_th_v, closed))

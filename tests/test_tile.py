@@ -4,7 +4,8 @@ Equivalence budget, from issue 3: per-step column currents within 1 % of the lar
 column current, output spike times within 0.1 ms, total energy within 5 %. The behavioural
 tile tracks read disturb (every read moves an HP device, eqs. 6 and 11) and the deck holds
 its columns at virtual ground, so the two describe the same circuit; what is left is
-ngspice's integration error and the 10 ns edges of the read pulses.
+ngspice's integration error, the reading of its sampled currents, the 10 ns edges of the
+read pulses and the ~90 ns a reset takes in the circuit.
 """
 
 from __future__ import annotations
@@ -20,8 +21,8 @@ from hwsim.cli import main
 from hwsim.crossbar import Crossbar, CrossbarConfig
 from hwsim.errors import ParameterError, StimulusError
 from hwsim.params import MemristorParams
-from hwsim.tile import (TileDrive, auto_gain, check_text, equivalence_case, random_spike_train, read_charge_c,
-                        read_spike_csv, simulate_tile_behavioural, simulate_tile_spice, spike_steps,
+from hwsim.tile import (TileDrive, auto_gain, charge_at, check_text, equivalence_case, random_spike_train,
+                        read_charge_c, read_spike_csv, simulate_tile_behavioural, simulate_tile_spice, spike_steps,
                         tile_deck)
 
 NGSPICE = shutil.which("ngspice")
@@ -79,6 +80,10 @@ def test_deck_structure(tmp_path, capsys):
     assert "* title: my tile" in lines
     assert sum(bool(re.match(r"Vr\d+ ", ln)) for ln in lines) == 3
     assert sum(bool(re.match(r"X[pm]\d+_\d+ ", ln)) for ln in lines) == 2 * 3 * 2  # a pair per cell
+    # the crossbar uses the compiled device, the neurons the B-source reference
+    assert all(" hp_memristor_x " in ln for ln in lines if re.match(r"X[pm]\d+_\d+ ", ln))
+    assert any(ln.startswith(".subckt hp_memristor_x ") for ln in lines)
+    assert re.search(r"^\.options .*chgtol=", text, re.M)
     assert sum(bool(re.match(r"Xn\d+ ", ln)) for ln in lines) == 2
     assert sum(ln.startswith(("Vsp", "Vsm")) for ln in lines) == 4
     assert lines[-1] == ".end"
@@ -246,6 +251,30 @@ def test_read_disturb_drives_devices_towards_r_on():
     assert m_after == pytest.approx(np.sqrt(2 * mem.k_ohm_per_c * dphi + 20000.0**2), rel=1e-9)
 
 
+def test_charge_at_reads_sampled_currents_better_than_the_trapezoid():
+    mem = MemristorParams()
+    k = mem.k_ohm_per_c
+    rng = np.random.default_rng(1)
+    t = np.sort(np.r_[0.0, 1e-3, rng.uniform(0, 1e-3, 19)])  # ~50 us steps, as ngspice takes them
+    for m0 in (1000.0, 16000.0):  # smooth read-disturbed currents, eq. (11)
+        i = 0.1 / np.sqrt(2 * k * 0.1 * t + m0**2)
+        exact = float(read_charge_c(np.array(1e-4), np.array(m0), mem))
+        q = charge_at(t, i, np.array([1e-3]))[0]
+        assert abs(q / exact - 1) < 1e-6
+        assert abs(q / exact - 1) < 0.5 * abs(np.trapezoid(i, t) / exact - 1)
+    # a pulse with 10 ns ramps, sampled at its corners as ngspice's breakpoints are: the cubic
+    # rounds each corner by ~(5 ns)^2 x slope / 12, 2e-6 of the pulse's charge, and never overshoots
+    edge = 10e-9
+    tt = np.unique(np.r_[np.linspace(0, 1e-3 - edge, 7), np.linspace(1e-3 - edge, 1e-3 + edge, 5),
+                         np.linspace(1e-3 + edge, 2e-3 - edge, 9), np.linspace(2e-3 - edge, 2e-3 + edge, 5),
+                         np.linspace(2e-3 + edge, 3e-3, 4)])
+    ii = np.interp(tt, [0, 1e-3 - edge / 2, 1e-3 + edge / 2, 2e-3 - edge / 2, 2e-3 + edge / 2, 3e-3],
+                   [0, 0, 1e-3, 1e-3, 0, 0])
+    q = charge_at(tt, ii, np.array([1e-3, 2e-3, 3e-3]))
+    np.testing.assert_allclose(np.diff(q), [1e-6, 0.0], rtol=1e-5, atol=1e-11)
+    assert np.all(np.diff(charge_at(tt, ii, tt)) >= 0)
+
+
 def test_tile_inputs_validated():
     g = np.full((2, 2), 1e-4)
     with pytest.raises(ParameterError, match="outside"):
@@ -296,11 +325,11 @@ def test_network_decks_run_in_batch_ngspice(capsys, tmp_path):
 
 # --- SPICE vs behavioural ------------------------------------------------------------------------
 
-def _equivalence(n, duration_s, seed, options=None):
+def _equivalence(n, duration_s, seed):
     # the worst column at 80 uA, under the switch's 100 uA release current: columns fire
     gp, gm, counts, drive = equivalence_case(n, duration_s, seed, target_a=80e-6)
     beh = simulate_tile_behavioural(gp, gm, counts, drive=drive)
-    ref = simulate_tile_spice(gp, gm, counts, drive=drive, options=options)
+    ref = simulate_tile_spice(gp, gm, counts, drive=drive)
     scale = np.abs(ref.column_current_a).max()
     err_i = np.abs(beh.column_current_a - ref.column_current_a).max() / scale
     assert err_i < 0.01, f"column currents differ by {err_i:.2%} of the largest"
@@ -319,25 +348,19 @@ def test_spice_vs_behavioural_tile_8x8():
     _equivalence(8, 0.1, seed=8)
 
 
-# ngspice needs ~0.5 ms of wall time per accepted step for 8x8 and ~15x that for 32x32 (its
-# B-sources are interpreted): the larger tiles run over shorter windows, with the looser
-# step control that benchmarks/bench_tile_spice.py measured to keep errors below 2e-4.
-# The full 100 ms runs of 16x16 and 32x32 are in that benchmark.
-FAST = dict(max_step_s=5e-5, reltol=1e-5)
-
+# The full 100 ms for every size, at the tile's own ngspice settings (hwsim.tile.tile_options).
+# ngspice's wall time per simulated second is measured by benchmarks/bench_tile_spice.py.
 
 @pytest.mark.spice
 @pytest.mark.slow
 def test_spice_vs_behavioural_tile_16x16():
-    from hwsim.spice import SpiceOptions
-    _equivalence(16, 0.04, seed=16, options=SpiceOptions(**FAST))
+    _equivalence(16, 0.1, seed=16)
 
 
 @pytest.mark.spice
 @pytest.mark.slow
 def test_spice_vs_behavioural_tile_32x32():
-    from hwsim.spice import SpiceOptions
-    _equivalence(32, 0.005, seed=32, options=SpiceOptions(**FAST))
+    _equivalence(32, 0.1, seed=32)
 
 
 def test_read_spike_csv_accepts_header_blank_lines_and_equal_times(tmp_path):
