@@ -59,7 +59,12 @@ class RatSlamParams:
         Off by default: in the default (repetitive) world most frames match some older
         template, and the injection then pins the packets where those templates were
         learnt (measured on T4: the heading network stayed at the launch heading through
-        three 90 degree turns). The experience map still uses the views.
+        three 90 degree turns). The experience map still uses the views. With down
+        templates (heading-invariant) it is still off: a template would inject into the
+        heading network at the heading it was learnt at, which says nothing of the
+        heading now; the experience map's packet distance (mu_p) takes the drift instead.
+        Measured with it on and mu_p = 1 (seed 0): the same closures on T2, T4 and T6
+        (injection pulls the xyz packet back) and none on T1, T3 or T5.
     inject_min_age_templates : only templates older than this many newer templates inject:
         the template of the place just left is familiar too, and injecting it would pin
         the packet against path integration.
