@@ -268,13 +268,33 @@ def _failure_reason(lines: Iterable[str]) -> str:
     return keep[0] if keep else "no message"
 
 
-def run_deck(deck: str, vectors: Iterable[str] | None = None) -> dict[str, NDArray[np.float64]]:
+_STATS = {"Total iterations": "iterations", "Transient timepoints": "time_points",
+          "Accepted timepoints": "accepted", "Rejected timepoints": "rejected",
+          "Circuit Equations": "equations", "Total analysis time (seconds)": "analysis_s",
+          "Transient load time": "load_s", "Matrix factor time": "factor_s", "Matrix solve time": "solve_s"}
+
+
+def _parse_rusage(lines: Iterable[str]) -> dict[str, float]:
+    out = {}
+    for line in lines:
+        key, _, value = line.partition("=")
+        name = _STATS.get(key.strip())
+        if name:
+            with contextlib.suppress(ValueError):
+                out[name] = float(value.split()[0])
+    return out
+
+
+def run_deck(deck: str, vectors: Iterable[str] | None = None,
+             stats: dict[str, float] | None = None) -> dict[str, NDArray[np.float64]]:
     """Run a transient deck in ngspice and return its vectors as numpy arrays.
 
     ``vectors`` selects names (lower case, as ngspice names them, e.g. ``"mem"``,
     ``"x1.xm.m"``, ``"v.x1.vrst#branch"``); all are returned when omitted. Raises
     :class:`SpiceError` with ngspice's own reason when the deck is refused or the
-    transient does not converge.
+    transient does not converge. ``stats``, when given, receives ngspice's own account
+    of the run (``rusage``): Newton iterations, time points (accepted, rejected),
+    circuit equations, and analysis, load, factor and solve times in seconds.
     """
     if re.search(r"^\s*\.control\b", deck, flags=re.IGNORECASE | re.MULTILINE):
         raise SpiceError("refusing a deck with a .control block")
@@ -296,6 +316,8 @@ def run_deck(deck: str, vectors: Iterable[str] | None = None) -> dict[str, NDArr
             errors = ng.stderr.splitlines()
             if any("too small" in s.lower() or "abort" in s.lower() for s in errors):
                 raise SpiceError(f"ngspice failed: {_failure_reason(errors)}")
+            if stats is not None:
+                stats.update(_parse_rusage(ng.exec_command("rusage all").splitlines()))
             plot = ng.plot(None, ng.last_plot)
             names = list(plot.keys()) if vectors is None else list(vectors)
             out = {}

@@ -20,9 +20,9 @@ The circuit of a tile of R rows x C columns:
 What ngspice spends its time on (measured, ``benchmarks/bench_tile_spice.py``): the
 Newton iterations of the crossbar's 2 R C devices, repeated at every time point of every
 neuron reset (a 9 ns RC discharge resolved in tens of steps) and pulse edge. Hence the
-tile's own settings (:func:`tile_options`): ngspice's charge tolerance at 50 C V_th, so
-that a discharging membrane is held to ~1 uV per step instead of to 1e-6 of its own
-(vanishing) voltage; and compiled devices.
+tile's own settings (:func:`tile_options`): ngspice's charge tolerance set so that a
+discharging membrane is held to 10 uV per step instead of to 1e-6 of its own (vanishing)
+voltage; and compiled devices.
 
 Two physical facts decide whether the behavioural tile equals this circuit:
 
@@ -248,16 +248,20 @@ def auto_gain(gp_s: ArrayLike, gm_s: ArrayLike, v_read_v: float, target_a: float
     return target_a / worst if worst > 0 else 1.0
 
 
-def tile_options(neuron: NeuronParams | None = None, dt_s: float = 1e-3, **overrides: float) -> SpiceOptions:
-    """ngspice settings of a tile deck for a neuron (C, V_th) on a ``dt_s`` step grid.
+def tile_options(neuron: NeuronParams | None = None, dt_s: float = 1e-3, lte_floor_v: float = 10e-6,
+                 **overrides: float) -> SpiceOptions:
+    """ngspice settings of a tile deck for a neuron (C) on a ``dt_s`` step grid.
 
-    Maximum step dt / 20 (50 us at 1 ms; spike times no longer depend on it, because the
-    comparator makes ngspice step onto each threshold crossing), reltol 1e-6, and a charge
-    tolerance of 50 C V_th: the truncation-error floor reltol x chgtol is then 50 reltol V_th
-    (1 uV, the reset switch's release margin) of membrane per step.
+    Maximum step dt / 10 (100 us at 1 ms: spike times do not depend on it, because the
+    comparator makes ngspice step onto each threshold crossing; the column currents are
+    read from the points to ~4e-4, see :func:`charge_at`), reltol 1e-6, and a charge
+    tolerance that puts the truncation-error floor reltol x chgtol at ``lte_floor_v``
+    (10 uV = V_th / 2000) of membrane per step: the membrane is held in volts, not relative
+    to its own voltage, which after a reset is ~0 and forced ~1 ns steps for nothing.
     """
     n = neuron if neuron is not None else NeuronParams()
-    base = dict(max_step_s=dt_s / 20, reltol=1e-6, chgtol_c=50.0 * n.c_f * n.v_th_v,
+    reltol = float(overrides.pop("reltol", 1e-6))
+    base = dict(max_step_s=dt_s / 10, reltol=reltol, chgtol_c=n.c_f * lte_floor_v / reltol,
                 edge_s=min(10e-9, dt_s / 1000))
     base.update(overrides)
     return SpiceOptions(**base)
@@ -473,8 +477,12 @@ def charge_at(t_s: NDArray, i_a: NDArray, at_s: NDArray) -> NDArray[np.float64]:
 
 def simulate_tile_spice(gp_s: ArrayLike, gm_s: ArrayLike, counts: ArrayLike, *, drive: TileDrive | None = None,
                         neuron: NeuronParams | None = None, memristor: MemristorParams | None = None,
-                        options: SpiceOptions | None = None) -> TileResult:
-    """The same tile in ngspice; energies integrated from element voltages and currents."""
+                        options: SpiceOptions | None = None, stats: dict[str, float] | None = None
+                        ) -> TileResult:
+    """The same tile in ngspice; energies integrated from element voltages and currents.
+
+    ``stats``, when given, receives ngspice's account of the run (see :func:`hwsim.spice.run_deck`).
+    """
     from .spice import run_deck
 
     m = memristor if memristor is not None else MemristorParams()
@@ -489,7 +497,7 @@ def simulate_tile_spice(gp_s: ArrayLike, gm_s: ArrayLike, counts: ArrayLike, *, 
     n_cols = gp.shape[1]
     deck = tile_deck(gp_s, gm_s, k[order] * d.dt_s, r[order], duration_s=n_steps * d.dt_s, drive=d,
                      neuron=n, memristor=m, options=o)
-    vec = run_deck(deck)
+    vec = run_deck(deck, stats=stats)
     t = vec["time"]
     if t[0] > 0:  # ngspice's first saved point is just after t = 0
         vec = {key: np.concatenate(([0.0], val)) for key, val in vec.items()}
