@@ -14,6 +14,12 @@ experience scores below S_max the map moves to it; if the two were not linked, t
 link closes a cycle: a loop closure. Relaxation (eq. 31) then pulls every experience
 towards the positions its links predict.
 
+Two guards that the paper does not have (see :class:`ExperienceMapParams`): a match is a
+candidate only within ``max_match_distance_m`` of the estimate, and it closes a loop only
+when ``min_loop_length_m`` of flight lie between the experience and now. When the view
+is heading-invariant (down-camera templates, ``heading_free``), the heading axis is left
+out of |P_i - P_j| and a closure corrects the position only.
+
 Conventions follow OpenRatSLAM's experience map: a transition stores the odometric
 displacement in the frame (yaw) of the experience it leaves and the yaw change, so that
 correcting an experience's yaw turns the links that leave it; and the relaxation also
