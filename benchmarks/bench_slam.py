@@ -2,8 +2,9 @@
 
     .venv/bin/python benchmarks/bench_slam.py [--trajectory T1] [--seed 0]
 
-Required: RTF >= 2 on this 2-core machine; aim 10. "render" is the simulated camera
-and sensors (slam.datasets.simulate), the rest is slam.ratslam.run_ratslam.
+Required: RTF >= 2 on this 2-core machine; aim 10. "render" is the simulated cameras
+(front and downward, as `slam run --trajectory` records them) and sensors
+(slam.datasets.simulate), the rest is slam.ratslam.run_ratslam.
 Writes benchmarks/results/slam.json.
 """
 
@@ -17,7 +18,7 @@ from pathlib import Path
 
 from hwsim.io import atomic_write_text
 from slam.datasets import simulate
-from slam.ratslam import run_ratslam
+from slam.ratslam import run_ratslam, simulation_config_for
 
 
 def main() -> None:
@@ -26,7 +27,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     t0 = time.perf_counter()
-    ds = simulate(args.trajectory, seed=args.seed, progress=False)
+    ds = simulate(args.trajectory, seed=args.seed, config=simulation_config_for(), progress=False)  # as `slam run`
     t_render = time.perf_counter() - t0
     res = run_ratslam(ds)
     m = res.metrics

@@ -16,13 +16,12 @@ import argparse
 import json
 import resource
 import time
-from dataclasses import replace
 from pathlib import Path
 
 from hwsim.io import atomic_write_text
-from slam.datasets import SimulationConfig, simulate
-from slam.ratslam import run_ratslam, write_run
-from slam.world import DOWN_CAMERA
+from slam.datasets import simulate
+from slam.local_view import LocalViewParams
+from slam.ratslam import RatSlamConfig, run_ratslam, simulation_config_for, write_run
 
 PAPER_RMSE_M = {"T1": 0.39, "T2": 2.95, "T3": 4.61, "T4": 1.03, "T5": 0.65, "T6": 1.49}
 
@@ -34,7 +33,8 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("reports/slam"))
     ap.add_argument("--front-camera", action="store_true", help="record no down camera: front-camera views")
     args = ap.parse_args()
-    sim_config = SimulationConfig(down_camera=replace(DOWN_CAMERA, enabled=not args.front_camera))
+    run_config = RatSlamConfig(local_view=LocalViewParams(camera="front")) if args.front_camera else RatSlamConfig()
+    sim_config = simulation_config_for(run_config)
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
     print("| trajectory | RMSE SLAM [m] | RMSE odometry [m] | paper [m] | loop closures | experiences | "
@@ -44,7 +44,7 @@ def main() -> None:
         t0 = time.perf_counter()
         ds = simulate(name, seed=args.seed, config=sim_config, progress=False)
         t_render = time.perf_counter() - t0
-        res = run_ratslam(ds, progress=False)
+        res = run_ratslam(ds, run_config, progress=False)
         write_run(res, args.out / f"{name}-seed{args.seed}", overwrite=True)
         m = dict(res.metrics)
         n = m["frames"]

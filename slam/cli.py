@@ -83,7 +83,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     """``slam run``: Rat-SLAM on a simulated flight or a dataset folder; write the outputs."""
     from .datasets import load_dataset, simulate
     from .errors import InputError
-    from .ratslam import RatSlamConfig, load_run_config, run_ratslam, write_run
+    from .ratslam import RatSlamConfig, load_run_config, run_ratslam, simulation_config_for, write_run
 
     if args.seed < 0:
         raise InputError(f"--seed must be >= 0, got {args.seed}")
@@ -99,7 +99,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     else:
         if not args.trajectory:
             raise InputError("give --trajectory T1..T6|FILE or --dataset DIR")
-        ds = simulate(args.trajectory, args.seed, progress=progress)
+        ds = simulate(args.trajectory, args.seed, simulation_config_for(config), progress=progress)
     result = run_ratslam(ds, config, progress=progress)
     write_run(result, out, overwrite=args.force, plot=not args.no_plot)
     m = result.metrics

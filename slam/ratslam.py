@@ -43,7 +43,7 @@ from .pose_cells import PoseCellNetwork, PoseCellParams
 from .sensors import integrate_odometry
 from .world import DOWN_CAMERA, CameraParams
 
-__all__ = ["RatSlamParams", "RatSlamConfig", "RunResult", "RatSlam", "run_ratslam", "rmse_m",
+__all__ = ["RatSlamParams", "RatSlamConfig", "RunResult", "RatSlam", "run_ratslam", "rmse_m", "simulation_config_for",
            "config_from_mapping"]
 
 
@@ -140,6 +140,19 @@ def dataset_down_camera(dataset: Dataset) -> CameraParams | None:
     if isinstance(recorded, Mapping):
         return params_from_mapping(CameraParams, {**asdict(DOWN_CAMERA), **recorded}, "dataset [down_camera]")
     return DOWN_CAMERA
+
+
+def simulation_config_for(config: RatSlamConfig | None = None):
+    """The simulated flight a run needs: the default one, with the downward camera recorded
+    unless the local view is set to the front camera (``slam run --trajectory``, the
+    benchmarks and the evaluation fly the same)."""
+    from dataclasses import replace
+
+    from .datasets import SimulationConfig
+
+    cfg = config if config is not None else RatSlamConfig()
+    sim = SimulationConfig()
+    return replace(sim, down_camera=replace(sim.down_camera, enabled=cfg.local_view.camera != "front"))
 
 
 def rmse_m(gt_xyz_m: NDArray, est_xyz_m: NDArray) -> float:

@@ -199,3 +199,15 @@ def test_bad_input_is_one_line(tmp_path, make_args, word):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("slam: error:") and word in lines[0], proc.stderr
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("camera_toml, expected", [(None, "down"), ('[local_view]\ncamera = "front"\n', "front")])
+def test_slam_run_flies_with_the_camera_its_views_need(short_flight, tmp_path, camera_toml, expected):
+    args = ["run", "--trajectory", str(short_flight), "--out", str(tmp_path / "o"), "--no-progress", "--no-plot"]
+    if camera_toml is not None:
+        (tmp_path / "front.toml").write_text(camera_toml)
+        args += ["--config", str(tmp_path / "front.toml")]
+    proc = _run_cli(*args)
+    assert proc.returncode == 0, proc.stderr
+    metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert metrics["view_camera"] == expected
