@@ -7,8 +7,8 @@ The circuit of a tile of R rows x C columns:
   so the flux a device sees per pulse is exactly V_read t_pulse;
 - the crossbar: two HP memristors per cell (``hp_memristor_x`` of
   ``netlists/hp_memristor.lib``: the flux-controlled device of eq. (11) from compiled
-  XSPICE blocks, about 4x cheaper per Newton iteration than the B-source reference
-  ``hp_memristor``, which the neurons keep), G+ from the row to the column's positive
+  XSPICE blocks, about 2x cheaper per Newton iteration at 2,048 devices than the B-source
+  reference ``hp_memristor``, which the neurons keep), G+ from the row to the column's positive
   line and G- to its negative line, each programmed to M(0) = 1/G (the conductances of
   :class:`hwsim.crossbar.Crossbar`);
 - sensing: each column line is held at virtual ground by a 0 V source (an ideal current
@@ -17,12 +17,14 @@ The circuit of a tile of R rows x C columns:
 - one MLIF neuron per column (``netlists/mlif_neuron.lib``), its reset switch driven by a
   comparator so that ngspice closes it at the threshold crossing itself.
 
-What ngspice spends its time on (measured, ``benchmarks/bench_tile_spice.py``): the
-Newton iterations of the crossbar's 2 R C devices, repeated at every time point of every
-neuron reset (a 9 ns RC discharge resolved in tens of steps) and pulse edge. Hence the
+What ngspice spends its time on (measured, ``benchmarks/bench_tile_spice.py``): evaluating
+the crossbar's 2 R C devices at every Newton iteration (ngspice cannot skip an idle
+device), and most iterations belong to the neuron resets: each costs ~200 iterations
+(~65 accepted and ~27 rejected time points: the steps close in on the crossing, then
+resolve the 9 ns discharge and grow back), against ~2 per plain 100 us step. Hence the
 tile's own settings (:func:`tile_options`): ngspice's charge tolerance set so that a
 discharging membrane is held to 10 uV per step instead of to 1e-6 of its own (vanishing)
-voltage; and compiled devices.
+voltage, which needed ~1 ns steps all the way down; and compiled devices.
 
 Two physical facts decide whether the behavioural tile equals this circuit:
 
