@@ -180,8 +180,18 @@ class RatSlam:
     """The loop's state: local view, two pose-cell networks, the experience map."""
 
     def __init__(self, config: RatSlamConfig | None = None, start_xyz_m=(0.0, 0.0, 0.0),
-                 start_yaw_rad: float = 0.0, down_camera: CameraParams | None = None) -> None:
+                 start_yaw_rad: float = 0.0, down_camera: CameraParams | None = None,
+                 overlap: bool = False) -> None:
         self.config = cfg = config if config is not None else RatSlamConfig()
+        # overlap: the (x', y', z') network's steps of a frame run on a worker thread while
+        # the next frame's view and heading-network steps run here (see process_frame);
+        # call finish() before reading the (x', y', z') network's state
+        self._worker = None
+        self._pending = None
+        if overlap:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="memslam-pose-cells")
         self.local_view = LocalView(cfg.local_view, view_camera(cfg.local_view, down_camera))
         self._last_odometry: tuple[NDArray, float, float] | None = None
         self.net_xyz = PoseCellNetwork(cfg.pose_cells_xyz)
@@ -236,11 +246,6 @@ class RatSlam:
         else:
             view = self.local_view.observe(image)
         t1 = time.perf_counter()
-        # the packets as the last frame's steps left them: the pose at this frame's time
-        pc = np.concatenate([self.net_xyz.pose_cells(), self.net_yaw.pose_cells()[2:3]])
-        self.em.match(pc, view.template_id, heading_free=self.local_view.heading_invariant)
-        pose = self.em.current_pose()
-        t2 = time.perf_counter()
         n_steps = max(int(round(frame_period_s / self.dt_s)), 0)
         age = self.local_view.n_templates - 1 - view.template_id
         inject = (cfg.ratslam.inject_familiar_views and not view.is_new
@@ -249,35 +254,76 @@ class RatSlam:
         act = float(view.activity[view.template_id]) if inject else 0.0
         k_cells = self.dt_s / cfg.ratslam.cell_size_m  # eq. (23): k = dt / cell size
         k_theta = self.dt_s * self.n_theta / (2.0 * math.pi)
-        self.net_xyz.start_frame()
-        self.net_yaw.start_frame()
+        # the packets as the last frame's steps left them: the pose at this frame's time
+        yaw_pc = self.net_yaw.pose_cells()
         # both networks see the planar velocity rotated by the heading network's heading
-        # before each step (heading_rad); the heading network runs first and hands the
-        # (x', y', z') network its headings, step by step the same as interleaving them
+        # before each step; the heading network runs first and hands the (x', y', z')
+        # network its headings, step by step the same as interleaving them. The heading
+        # network does not depend on the other one or on the map, so with ``overlap`` its
+        # steps run here while the worker finishes the last frame's (x', y', z') steps.
+        self.net_yaw.start_frame()
         headings = self.net_yaw.run_steps(n_steps, v[:2], k_cells, yaw_rate_rad_s * k_theta,
                                           heading_offset_rad=self.start_yaw_rad, view_id=vid, view_activity=act)
-        self.net_xyz.run_steps(n_steps, v[:2], k_cells, v[2] * k_cells, heading_rad=headings,
-                               view_id=vid, view_activity=act)
-        self.steps += n_steps
-        self.net_xyz.end_frame()
         self.net_yaw.end_frame()
         if view.is_new:
-            self.net_xyz.learn_view(view.template_id)
             self.net_yaw.learn_view(view.template_id)
+        t2 = time.perf_counter()
+        self.finish()
         t3 = time.perf_counter()
+        pc = np.concatenate([self.net_xyz.pose_cells(), yaw_pc[2:3]])
+        self.em.match(pc, view.template_id, heading_free=self.local_view.heading_invariant)
+        pose = self.em.current_pose()
+        t4 = time.perf_counter()
+        xyz_args = (n_steps, v[:2], k_cells, v[2] * k_cells, headings, vid, act,
+                    view.template_id if view.is_new else None)
+        if self._worker is not None:
+            self._pending = self._worker.submit(self._xyz_frame, *xyz_args)
+        else:
+            self._xyz_frame(*xyz_args)
+        self.steps += n_steps
+        t5 = time.perf_counter()
         if timing is not None:
             timing["view_match"] = timing.get("view_match", 0.0) + t1 - t0
-            timing["experience_map"] = timing.get("experience_map", 0.0) + t2 - t1
-            timing["pose_cells"] = timing.get("pose_cells", 0.0) + t3 - t2
+            timing["experience_map"] = timing.get("experience_map", 0.0) + t4 - t3
+            # wall time spent on the pose cells in this thread: the heading network, the
+            # wait for the worker, and the (x', y', z') network when it runs here
+            timing["pose_cells"] = timing.get("pose_cells", 0.0) + (t3 - t1) + (t5 - t4)
         return pose
 
+    def _xyz_frame(self, n_steps, v_xy, k_cells, axis2_cells, headings, vid, act, learn_id) -> None:
+        """The (x', y', z') network's steps of one frame, and its view link if the view was new."""
+        self.net_xyz.start_frame()
+        self.net_xyz.run_steps(n_steps, v_xy, k_cells, axis2_cells, heading_rad=headings,
+                               view_id=vid, view_activity=act)
+        self.net_xyz.end_frame()
+        if learn_id is not None:
+            self.net_xyz.learn_view(learn_id)
 
-def run_ratslam(dataset: Dataset, config: RatSlamConfig | None = None, progress: bool = False) -> RunResult:
-    """Run the loop over a dataset; returns the estimate, the odometry reference and the counters."""
+    def finish(self) -> None:
+        """Wait for the (x', y', z') network's pending frame (a no-op without ``overlap``)."""
+        if self._pending is not None:
+            pending, self._pending = self._pending, None
+            pending.result()
+
+    def close(self) -> None:
+        """Finish and stop the worker thread."""
+        self.finish()
+        if self._worker is not None:
+            self._worker.shutdown()
+            self._worker = None
+
+
+def run_ratslam(dataset: Dataset, config: RatSlamConfig | None = None, progress: bool = False,
+                overlap: bool = True) -> RunResult:
+    """Run the loop over a dataset; returns the estimate, the odometry reference and the counters.
+
+    ``overlap`` runs the two pose-cell networks on two threads (RatSlam's ``overlap``); the
+    results are the same as without it (tested).
+    """
     t_wall = time.perf_counter()
     gt_xyz, gt_yaw = dataset.position_xyz_m, dataset.yaw_rad
     slam = RatSlam(config, start_xyz_m=gt_xyz[0], start_yaw_rad=float(gt_yaw[0]),
-                   down_camera=dataset_down_camera(dataset))
+                   down_camera=dataset_down_camera(dataset), overlap=overlap)
     down = dataset.down_frames if slam.local_view.heading_invariant else None
     n = len(dataset)
     t = dataset.t_s
@@ -289,12 +335,15 @@ def run_ratslam(dataset: Dataset, config: RatSlamConfig | None = None, progress:
         from tqdm import tqdm
 
         frames = tqdm(frames, desc=f"slam {dataset.name}", unit="frame", leave=False)
-    for i in frames:
-        period = float(t[i + 1] - t[i]) if i + 1 < n else 0.0
-        (xyz, yaw) = slam.process_frame(dataset.frames[i], dataset.velocity_body_m_s[i],
-                                         float(dataset.yaw_rate_rad_s[i]), period, timing,
-                                         down_image=None if down is None else down[i])
-        est_xyz[i], est_yaw[i] = xyz, yaw
+    try:
+        for i in frames:
+            period = float(t[i + 1] - t[i]) if i + 1 < n else 0.0
+            (xyz, yaw) = slam.process_frame(dataset.frames[i], dataset.velocity_body_m_s[i],
+                                             float(dataset.yaw_rate_rad_s[i]), period, timing,
+                                             down_image=None if down is None else down[i])
+            est_xyz[i], est_yaw[i] = xyz, yaw
+    finally:
+        slam.close()
     odo_xyz, odo_yaw = integrate_odometry(dataset.odometry, gt_xyz[0], float(gt_yaw[0]))
     wall = time.perf_counter() - t_wall
     flight = float(t[-1] - t[0]) if n > 1 else 0.0

@@ -211,3 +211,14 @@ def test_slam_run_flies_with_the_camera_its_views_need(short_flight, tmp_path, c
     assert proc.returncode == 0, proc.stderr
     metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert metrics["view_camera"] == expected
+
+
+def test_overlapped_networks_give_the_same_run(short_flight):
+    """run_ratslam's two-thread pipeline (the (x', y', z') network a frame behind on a worker)
+    against the plain sequential loop: the same estimate, spikes, counters and energy."""
+    ds = simulate(str(short_flight), seed=2, config=WITH_DOWN_CAMERA, progress=False)
+    a = run_ratslam(ds, overlap=False)
+    b = run_ratslam(ds, overlap=True)
+    assert np.array_equal(a.estimate_xyz_m, b.estimate_xyz_m) and np.array_equal(a.estimate_yaw_rad, b.estimate_yaw_rad)
+    assert a.metrics["spikes"] == b.metrics["spikes"] > 0
+    assert a.counters.to_dict() == b.counters.to_dict()
