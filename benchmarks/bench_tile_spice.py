@@ -42,7 +42,8 @@ def compare(n: int, duration_s: float, overrides: dict) -> dict:
     load1 = os.getloadavg()[0]
     err_i = float(np.abs(beh.column_current_a - ref.column_current_a).max() / np.abs(ref.column_current_a).max())
     same = all(a.size == b.size for a, b in zip(beh.spike_times_s, ref.spike_times_s))
-    dts = [float(np.abs(a - b).max()) for a, b in zip(beh.spike_times_s, ref.spike_times_s) if a.size == b.size and a.size]
+    dts = [float(np.abs(a - b).max()) for a, b in zip(beh.spike_times_s, ref.spike_times_s)
+           if a.size == b.size and a.size]
     err_e = abs(beh.total_j / ref.total_j - 1)
     n_ref = sum(s.size for s in ref.spike_times_s)
     print(f"{n}x{n} tile, {duration_s * 1e3:g} ms: ngspice {t2 - t1:.1f} s = {(t2 - t1) / duration_s:.0f} s per "
