@@ -150,3 +150,19 @@ def test_compiled_memristor_equals_the_reference_through_both_bounds(phi0):
     k = m.k_ohm_per_c
     eq11 = np.minimum(np.sqrt(np.maximum(2 * k * phi + m.m0_ohm**2, m.r_on_ohm**2)), m.r_off_ohm)
     np.testing.assert_allclose(m_x, eq11, rtol=1e-7)
+
+
+def test_reset_switch_closes_at_the_threshold_crossing():
+    # near rheobase the membrane creeps up to V_th; with 100 us steps the switch must still
+    # close at the crossing, not a step before or after it
+    n = NeuronParams()
+    opts = spice.SpiceOptions(max_step_s=1e-4)
+    deck = spice.neuron_deck(np.full(300, 1.3e-6), dt_s=1e-3, options=opts)
+    vec = spice.run_deck(deck, ["mem", "v.x1.vrst#branch"])
+    t, v, i_sw = vec["time"], vec["mem"], vec["v.x1.vrst#branch"]
+    closed = np.abs(i_sw) > 0.5 * opts.v_release_v / opts.r_switch_ohm
+    onsets = np.flatnonzero(closed[1:] & ~closed[:-1]) + 1
+    assert onsets.size >= 2
+    # the last open point sits on the threshold (to the comparator's 0.5 uV), just before the switch closes
+    assert np.all(np.abs(v[onsets - 1] - n.v_th_v) < 1e-6)
+    assert np.all(t[onsets] - t[onsets - 1] < 1e-6)
