@@ -47,9 +47,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hwsim import MemristorParams, MLIFPopulation, NeuronParams
-from hwsim.neuron import StepEnergy
 from hwsim.crossbar import Crossbar, CrossbarConfig, gaussian_kernel_3d, wraparound_weight_matrix
 from hwsim.errors import ParameterError
+from hwsim.neuron import StepEnergy
 
 __all__ = ["PoseCellParams", "PoseCellNetwork", "circular_centroid"]
 
@@ -172,12 +172,12 @@ class PoseCellNetwork:
         self._n_f = np.array(p.shape, dtype=np.float64)
         self._n_i = np.array(p.shape, dtype=np.int64)
         # per-axis cos/sin tables of the cell angles, for the population vector
-        self._cos = [np.cos(2 * np.pi * np.arange(k) / k) for k in p.shape]
-        self._sin = [np.sin(2 * np.pi * np.arange(k) / k) for k in p.shape]
+        # (rows padded to the longest axis, for the fused kernel)
         self._cos_tab = np.zeros((3, max(p.shape)))
         self._sin_tab = np.zeros((3, max(p.shape)))
         for ax, k in enumerate(p.shape):
-            self._cos_tab[ax, :k], self._sin_tab[ax, :k] = self._cos[ax], self._sin[ax]
+            ang = 2 * np.pi * np.arange(k) / k
+            self._cos_tab[ax, :k], self._sin_tab[ax, :k] = np.cos(ang), np.sin(ang)
         self._idx = np.arange(self.n_cells).reshape(p.shape)
         self.spikes = np.zeros(p.shape, dtype=bool)
         self.frame_counts = np.zeros(p.shape, dtype=np.int32)
@@ -205,8 +205,8 @@ class PoseCellNetwork:
         if rows.size == 0:
             return np.full(3, np.nan)
         coords = np.unravel_index(rows, self.params.shape)
-        c = np.array([self._cos[ax][coords[ax]].sum() for ax in range(3)])
-        s = np.array([self._sin[ax][coords[ax]].sum() for ax in range(3)])
+        c = np.array([self._cos_tab[ax, coords[ax]].sum() for ax in range(3)])
+        s = np.array([self._sin_tab[ax, coords[ax]].sum() for ax in range(3)])
         return (np.arctan2(s, c) % (2 * np.pi)) * self._n_f / (2 * np.pi)
 
     def step(self, displacement_cells, view_id: int | None = None, view_activity: float = 0.0) -> NDArray[np.bool_]:

@@ -216,10 +216,6 @@ class RatSlam:
             net.end_frame()
         self.steps = 200
 
-    def heading_rad(self) -> float:
-        """Heading decoded from the (x', y', theta') network (launch yaw at cell 0)."""
-        return self.start_yaw_rad + self.net_yaw.pose_cells()[2] * 2.0 * math.pi / self.n_theta
-
     def process_frame(self, image: NDArray[np.uint8], velocity_body_m_s: NDArray, yaw_rate_rad_s: float,
                       frame_period_s: float, timing: dict[str, float] | None = None,
                       down_image: NDArray[np.uint8] | None = None):
