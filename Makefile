@@ -53,7 +53,7 @@ bench: venv
 	$(PY) benchmarks/bench_energy.py
 	$(PY) benchmarks/bench_render.py
 	$(PY) benchmarks/bench_slam.py
-	$(PY) benchmarks/bench_tile_spice.py --sizes 8 16   # 32x32 takes about 15 min: --sizes 32
+	$(PY) benchmarks/bench_tile_spice.py   # 8x8, 16x16 and 32x32 over 100 ms: about 6 min
 
 evaluate: venv
 	$(PY) benchmarks/evaluate_slam.py --out reports/slam
