@@ -271,6 +271,20 @@ class MLIFPopulation:
             return np.where(self._count > 0, self.neuron.dt_s, np.nan).reshape(self.shape)
         return self._first.reshape(self.shape)
 
+    def state_arrays(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int32]]:
+        """The live flat state (v, phi, spike count), for callers that fuse the step into
+        their own compiled loop; they then account their steps with :meth:`record_steps`."""
+        return self._v, self._phi, self._count
+
+    def record_steps(self, n_steps: int, last: StepEnergy, total: StepEnergy) -> None:
+        """Account ``n_steps`` steps made on :meth:`state_arrays` outside :meth:`step`:
+        ``last`` is the energy of the last of them, ``total`` the new running total."""
+        if n_steps <= 0:
+            return
+        self.energy, self.energy_total = last, total
+        for _ in range(n_steps):  # one dt at a time, as step() adds it
+            self.t_s += self.neuron.dt_s
+
     def _current(self, current_a: ArrayLike) -> NDArray[np.float64]:
         i = np.asarray(current_a, dtype=np.float64)
         if i.shape != self.shape:

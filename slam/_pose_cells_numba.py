@@ -37,12 +37,6 @@ _TWO_PI = 2.0 * math.pi
 
 
 @nb.njit(**_OPTS)
-def _wrap(x, n):
-    """Python's float modulo (sign of the divisor), as numpy's % in the reference."""
-    return x % n
-
-
-@nb.njit(**_OPTS)
 def run_steps(n_steps, shape, spikes, expected, v_fwd, v_left, k_cells, axis2_cells,
               heading_rad, self_heading, heading_offset_rad, n_theta, router_reset_cells,
               cos_tabs, sin_tabs, inj_cells, inj_strength, inj_scale, injecting,
@@ -86,7 +80,7 @@ def run_steps(n_steps, shape, spikes, expected, v_fwd, v_left, k_cells, axis2_ce
         d[1] = (s * v_fwd + c * v_left) * k_cells
         d[2] = axis2_cells
         for ax in range(3):
-            expected[ax] = _wrap(expected[ax] + d[ax], n_f[ax])
+            expected[ax] = (expected[ax] + d[ax]) % n_f[ax]  # % as in Python and numpy: sign of the divisor
         if n_rows > 0:
             # population vector of the step's spikes per axis (cells)
             for ax in range(3):
@@ -102,12 +96,12 @@ def run_steps(n_steps, shape, spikes, expected, v_fwd, v_left, k_cells, axis2_ce
                         i_ax = r % nz
                     cs += cos_tabs[ax, i_ax]
                     sn += sin_tabs[ax, i_ax]
-                centre[ax] = _wrap(math.atan2(sn, cs), _TWO_PI) * n_f[ax] / _TWO_PI
+                centre[ax] = (math.atan2(sn, cs) % _TWO_PI) * n_f[ax] / _TWO_PI
             any_shift = False
             for ax in range(3):
                 if injecting:  # a familiar view is the authority: the router follows the packet
-                    expected[ax] = _wrap(centre[ax] + d[ax], n_f[ax])
-                err = _wrap(expected[ax] - centre[ax] + n_f[ax] / 2, n_f[ax]) - n_f[ax] / 2
+                    expected[ax] = (centre[ax] + d[ax]) % n_f[ax]
+                err = (expected[ax] - centre[ax] + n_f[ax] / 2) % n_f[ax] - n_f[ax] / 2
                 if abs(err) > router_reset_cells:  # the packet jumped: follow it
                     expected[ax] = centre[ax]
                     err = 0.0

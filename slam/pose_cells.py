@@ -199,6 +199,10 @@ class PoseCellNetwork:
         self.spikes = near.copy()
         self.expected_cells = np.asarray(center_cells, dtype=np.float64) % n
 
+    def _injects(self, view_id: int | None, view_activity: float) -> bool:
+        """Whether a view injects this step (eq. 26): a linked view with positive activity."""
+        return view_id is not None and view_activity > 0 and view_id in self.links.cells
+
     # --- one neuron step --------------------------------------------------------------
     def _spike_centroid(self, rows: NDArray[np.int64]) -> NDArray[np.float64]:
         """Population vector of one step's spikes per axis (cells); NaN without spikes."""
@@ -219,7 +223,7 @@ class PoseCellNetwork:
         # while the packet (the spikes' population vector) lags by more than half a cell
         d = np.asarray(displacement_cells, dtype=np.float64)
         self.expected_cells = (self.expected_cells + d) % n
-        injecting = view_id is not None and view_activity > 0 and view_id in self.links.cells
+        injecting = self._injects(view_id, view_activity)
         if rows.size:
             centre = self._spike_centroid(rows)
             if injecting:  # a familiar view is the authority: the router follows the packet
@@ -297,7 +301,7 @@ class PoseCellNetwork:
         from ._pose_cells_numba import run_steps
 
         p, pop, xb = self.params, self.pop, self.crossbar
-        injecting = view_id is not None and view_activity > 0 and view_id in self.links.cells
+        injecting = self._injects(view_id, view_activity)
         if injecting:
             inj_cells, inj_strength = self.links.cells[view_id], self.links.strength[view_id]
         else:
@@ -314,18 +318,14 @@ class PoseCellNetwork:
             injecting, float(self.gain), pop.neuron.dt_s, float(p.gain_tau_s), float(p.target_spikes),
             float(p.bias_a), float(p.global_inh_a_per_spike), float(self._amps_per_siemens),
             *xb.read_kernel_arrays(), xb.advance_reads(n_steps),
-            pop._v, pop._phi, pop._count, pop.neuron.c_f, pop.neuron.v_th_v, pop.neuron.v_reset_v,
+            *pop.state_arrays(), pop.neuron.c_f, pop.neuron.v_th_v, pop.neuron.v_reset_v,
             mem.m0_ohm, mem.k_ohm_per_c, mem.r_on_ohm, mem.r_off_ohm, frame_counts, energy)
         self.gain = float(gain)
         self.shift_events += int(shifts)
         self.spike_total += int(n_spikes)
         self.steps += n_steps
         self.spikes = spikes.reshape(p.shape)
-        if n_steps:
-            pop.energy = StepEnergy(*energy[3:])
-            pop.energy_total = StepEnergy(*energy[:3])
-        for _ in range(n_steps):  # as MLIFPopulation.step does, one dt at a time
-            pop.t_s += pop.neuron.dt_s
+        pop.record_steps(n_steps, StepEnergy(*energy[3:]), StepEnergy(*energy[:3]))
 
     # --- frame-level ------------------------------------------------------------------
     def start_frame(self) -> None:
