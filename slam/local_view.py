@@ -372,15 +372,20 @@ class LocalView:
     ``down_camera`` is given, down ring patches (:meth:`observe_down`).
     """
 
-    def __init__(self, params: LocalViewParams = LocalViewParams(), down_camera: CameraParams | None = None) -> None:
+    def __init__(self, params: LocalViewParams = LocalViewParams(), down_camera: CameraParams | None = None,
+                 prune: bool = True) -> None:
         self.params = params
         self.down_camera = down_camera
+        # down views: compare only the templates that the rings' sorted values do not rule out
+        # (:meth:`_match_down`); False compares every template (the same result, tested)
+        self.prune = bool(prune)
         size = params.ring_count * params.bearing_count if down_camera is not None else params.profile_width_px
         self._templates = np.empty((16, size), dtype=np.float64)
         self._n = 0
         self._activity = np.empty(16, dtype=np.float64)
         self._height = np.empty(16, dtype=np.float64)   # height each down template was seen from
-        self.last_scored = 0   # templates compared by the last observation (eq. 13: all of them)
+        self.last_scored = 0   # templates compared by the last observation (eq. 13, at every shift)
+        self._sorted = np.empty((16, size), dtype=np.float64)   # down templates, each ring's values sorted
 
     @property
     def n_templates(self) -> int:
@@ -406,7 +411,11 @@ class LocalView:
             self._templates = np.concatenate([self._templates, np.empty_like(self._templates)])
             self._activity = np.concatenate([self._activity, np.zeros_like(self._activity)])
             self._height = np.concatenate([self._height, np.empty_like(self._height)])
+            self._sorted = np.concatenate([self._sorted, np.empty_like(self._sorted)])
         self._templates[self._n] = profile
+        if self.down_camera is not None:
+            p = self.params
+            self._sorted[self._n] = np.sort(profile.reshape(p.ring_count, p.bearing_count), axis=1).ravel()
         self._activity[self._n] = 0.0
         self._height[self._n] = height_m
         self._n += 1
@@ -433,10 +442,7 @@ class LocalView:
         if self.down_camera is None:
             raise InputError("local view: this view takes front frames (observe); give down_camera")
         patch = ring_patch(image, yaw_rad, height_m, self.down_camera, p)
-        shape = (self._n, p.ring_count, p.bearing_count)
-        self.last_scored = self._n
-        diffs, shifts, curves = match_ring_patch(patch, self._templates[: self._n].reshape(shape),
-                                                 p.bearing_shift_range, with_curve=True)
+        diffs, shifts, curves = self._match_down(patch)
         view = self._decide(patch.ravel(), diffs, shifts, p.down_template_threshold, height_m)
         if view.is_new:
             return view
@@ -454,6 +460,48 @@ class LocalView:
         # a ground feature at bearing phi appears at phi - (heading error) in the patch
         return view._replace(heading_offset_rad=(view.shift_px + frac) * 2.0 * math.pi / p.bearing_count,
                              heading_measured=True)
+
+    #: below this many templates every one is compared (the bound costs a pass of its own)
+    PRUNE_MIN_TEMPLATES = 32
+    #: compared first, those of the smallest bound: the best of them sets the cut
+    PRUNE_FIRST = 8
+    #: a bound must exceed the best difference by this much to rule a template out: both are
+    #: means of ring_count x bearing_count terms below 4 (the patches' mean is 0.4), whose
+    #: rounding is far below it
+    PRUNE_MARGIN = 1e-9
+
+    def _match_down(self, patch: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """eq. (13) for a down patch against the templates: (differences, shifts, curves) per
+        template, as :func:`match_ring_patch` gives them for every template that can be the
+        best; the others get an infinite difference (and a zero shift and curve).
+
+        A circular shift of the bearings permutes each ring, and over all permutations the
+        mean absolute difference of two rings is smallest between their values sorted (the
+        optimal matching on a line), so the mean over the rings of |sort(template ring) -
+        sort(patch ring)| is a lower bound of f at every shift. A template whose bound
+        exceeds the best difference found among the templates of the smallest bounds (plus
+        :attr:`PRUNE_MARGIN`) cannot be the best; every template that can be the best or tie
+        it is compared, so the argmin of eq. (13), its difference and its curve are those of
+        the full comparison (tested; ``prune = False`` compares all)."""
+        p = self.params
+        n = self._n
+        shape = (n, p.ring_count, p.bearing_count)
+        templates = self._templates[:n].reshape(shape)
+        if not self.prune or n < self.PRUNE_MIN_TEMPLATES:
+            self.last_scored = n
+            return match_ring_patch(patch, templates, p.bearing_shift_range, with_curve=True)
+        patch_sorted = np.sort(patch, axis=1).ravel()
+        bound = np.abs(self._sorted[:n] - patch_sorted[None, :]).mean(axis=1)
+        first = np.argpartition(bound, self.PRUNE_FIRST)[: self.PRUNE_FIRST]
+        best = float(match_ring_patch(patch, templates[np.sort(first)], p.bearing_shift_range)[0].min())
+        keep = np.flatnonzero(bound <= best + self.PRUNE_MARGIN)   # includes those of `first` that matter
+        d, s, c = match_ring_patch(patch, templates[keep], p.bearing_shift_range, with_curve=True)
+        self.last_scored = int(keep.size)
+        diffs = np.full(n, np.inf)
+        shifts = np.zeros(n, dtype=s.dtype)
+        curves = np.zeros((n, c.shape[1]))
+        diffs[keep], shifts[keep], curves[keep] = d, s, c
+        return diffs, shifts, curves
 
     def _decide(self, template: np.ndarray, diffs: np.ndarray, shifts: np.ndarray, threshold: float,
                 height_m: float = math.nan) -> ViewResult:

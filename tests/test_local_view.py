@@ -335,3 +335,39 @@ def test_heading_height_tolerance_refuses_a_template_seen_from_elsewhere(ground)
     no, _, _ = _turned_view(world, place, turn, LocalViewParams(heading_height_tolerance=0.99 * ratio), height_m=h)
     assert ok.heading_measured
     _refused(no, measured)
+
+
+def test_pruned_down_match_equals_the_full_comparison(ground):
+    """LocalView._match_down rules out the templates whose sorted-ring bound exceeds the best
+    difference found: along a flight over the repetitive world (a look-alike place every
+    4 m, so many templates are close), with exact copies of templates among them (ties: the
+    lowest index wins in both), each frame's view (template, new or not, difference, shift,
+    heading offset) is that of the comparison of every template, and the ruled-out ones
+    differ by more than the best (the bound holds). Here a quarter are ruled out."""
+    _, view = ground
+    p = LocalViewParams()
+    views = [LocalView(p, DOWN_CAMERA, prune=True), LocalView(p, DOWN_CAMERA, prune=False)]
+    rng = np.random.default_rng(4)
+    scored, total = 0, 0
+    for k in range(160):
+        x, y = 0.4 * k % 24.0, 1.7 * (k // 60) + rng.normal(0.0, 0.05)
+        yaw = 0.3 * math.sin(0.05 * k) + rng.normal(0.0, 0.02)
+        img = view(x, y, yaw)
+        a, b = (v.observe_down(img, yaw + 0.01, 4.0) for v in views)
+        assert a.template_id == b.template_id and a.is_new == b.is_new and a.shift_px == b.shift_px
+        assert a.difference == b.difference and a.heading_offset_rad == b.heading_offset_rad
+        assert a.heading_measured == b.heading_measured and np.array_equal(a.activity, b.activity)
+        if k == 80:   # copies of the first templates: ties of every difference with them
+            for v in views:
+                for j in range(4):
+                    v._append(v.templates[j].copy(), v._height[j])
+        if views[0].n_templates >= LocalView.PRUNE_MIN_TEMPLATES:
+            scored += views[0].last_scored
+            total += views[0].n_templates
+            patch = ring_patch(img, yaw + 0.01, 4.0, DOWN_CAMERA, p)
+            d_pruned = views[0]._match_down(patch)[0]
+            d_full = views[1]._match_down(patch)[0]
+            kept = np.isfinite(d_pruned)
+            assert np.array_equal(d_pruned[kept], d_full[kept])
+            assert np.all(d_full[~kept] > d_full.min())
+    assert views[0].n_templates > 40 and scored < 0.8 * total   # measured: 74 %

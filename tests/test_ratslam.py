@@ -318,13 +318,16 @@ def test_overlapped_networks_give_the_same_run(short_flight):
 @pytest.mark.parametrize("flight", ["short", "home"])
 def test_indexed_map_gives_the_run_of_the_plain_search(flight, short_flight, triangle_runs, monkeypatch):
     """The experience map's grid index (slam.experience_map._GridIndex) against the distance
-    to every experience, on the 6 s flight and on the triangle that comes home and closes a
-    loop: the same closures, experiences and estimate, bit for bit; the per-frame work is in
-    the metrics (the search measures fewer experiences than the map holds)."""
+    to every experience, and the down views' pruned comparison (LocalView._match_down)
+    against every template, on the 6 s flight and on the triangle that comes home and closes
+    a loop: the same closures, experiences and estimate, bit for bit; the per-frame work is
+    in the metrics (the search measures fewer experiences than the map holds, the view
+    compares at most every template)."""
     import functools
 
     import slam.ratslam as ratslam
     from slam.experience_map import ExperienceMap
+    from slam.local_view import LocalView
 
     if flight == "short":
         ds = simulate(str(short_flight), seed=0, config=SIM, progress=False)
@@ -332,6 +335,7 @@ def test_indexed_map_gives_the_run_of_the_plain_search(flight, short_flight, tri
     else:
         ds, indexed = triangle_runs[flight]
     monkeypatch.setattr(ratslam, "ExperienceMap", functools.partial(ExperienceMap, spatial_index=False))
+    monkeypatch.setattr(ratslam, "LocalView", functools.partial(LocalView, prune=False))
     plain = run_ratslam(ds)
     assert plain.experience_map._index is None and indexed.experience_map._index is not None
     assert np.array_equal(indexed.estimate_xyz_m, plain.estimate_xyz_m)
@@ -345,7 +349,8 @@ def test_indexed_map_gives_the_run_of_the_plain_search(flight, short_flight, tri
         assert indexed.metrics["loop_closures"] >= 1
     w_idx, w_plain = indexed.work, plain.work
     assert np.array_equal(w_idx["experiences_scored"], w_plain["experiences_scored"])
-    assert np.array_equal(w_idx["templates_scored"], w_plain["templates_scored"])
+    assert np.all(w_idx["templates_scored"] <= w_plain["templates_scored"])
+    assert np.array_equal(w_plain["templates_scored"][1:], np.maximum.accumulate(w_plain["templates_scored"])[1:])
     n_exp = indexed.metrics["experiences"]
     assert w_plain["experiences_examined"][-1] >= n_exp - 1   # every experience (but one the frame made)
     if flight == "home":   # 24 m of flight: the search reads the cells near the launch place only
