@@ -158,12 +158,46 @@ class ExpUpdate(NamedTuple):
     created : a new experience was made.
     loop_closure : the map moved to an experience it had no link to from the current one.
     score : S of the best existing experience (eq. 28), inf when there was none.
+    revisit : the current experience matched (S < s_max) and was made at least
+        ``min_loop_length_m`` of flight ago: the drone is back at a place it knows.
     """
 
     experience_id: int
     created: bool
     loop_closure: bool
     score: float
+    revisit: bool = False
+
+
+def _view_ids(view_id) -> np.ndarray:
+    """The view id(s) of a frame as int64 (a non-empty sequence of integers >= 0)."""
+    arr = np.array(view_id, dtype=object, ndmin=1)
+    ok = arr.ndim == 1 and arr.size > 0 and all(
+        not isinstance(v, (bool, np.bool_)) and isinstance(v, (int, np.integer)) and v >= 0 for v in arr)
+    if not ok:
+        raise InputError(f"experience map: view_id must be an integer >= 0 or a sequence of them, got {view_id!r}")
+    return arr.astype(np.int64)
+
+
+def _heading_offsets(heading_offset_rad, n: int) -> np.ndarray:
+    """A frame's heading offset(s) as n floats: a finite number (taken for every view id),
+    or one per view id, finite or NaN (none measured: 0)."""
+    if np.ndim(heading_offset_rad) == 0:
+        try:
+            value = float(heading_offset_rad)
+        except (TypeError, ValueError):
+            value = math.nan
+        if isinstance(heading_offset_rad, (bool, str)) or not math.isfinite(value):
+            raise InputError(f"experience map: heading_offset_rad must be finite, got {heading_offset_rad!r}")
+        return np.full(n, value)
+    try:
+        arr = np.asarray(heading_offset_rad, dtype=np.float64)
+    except (TypeError, ValueError):
+        arr = np.full(0, math.nan)
+    if arr.shape != (n,) or np.any(np.isinf(arr)):
+        raise InputError(f"experience map: heading_offset_rad must be {n} finite values or NaN (one per view id), "
+                         f"got {heading_offset_rad!r}")
+    return np.where(np.isnan(arr), 0.0, arr)
 
 
 def torus_distance_cells(a: np.ndarray, b: np.ndarray, grid_shape_cells: Sequence[float]) -> np.ndarray:
@@ -417,22 +451,30 @@ class ExperienceMap:
         self._acc_yaw += float(delta_yaw_rad)
         self._path_m += float(np.linalg.norm(delta))
 
-    def match(self, pose_cell_centroid: Sequence[float], view_id: int, heading_free: bool = False,
-              heading_offset_rad: float = 0.0) -> ExpUpdate:
+    def match(self, pose_cell_centroid: Sequence[float], view_id, heading_free: bool = False,
+              heading_offset_rad=0.0, view_distance=None) -> ExpUpdate:
         """Score the current (P, V) against every experience (eq. 28); create, move or close.
 
         Parameters
         ----------
         pose_cell_centroid : centroid(s) of the pose-cell packet(s), in cells, one per axis
             of ``grid_shape_cells``.
-        view_id : the view cell (template) of this frame.
+        view_id : the view cell (template) of this frame, or every template the frame
+            matches (:attr:`slam.local_view.ViewResult.matches`, the best first): |V_i - V_j|
+            is 0 for an experience of any of them (docs/design.md#look-alike-views). A new
+            experience takes the first.
         heading_free : the view is heading-invariant (down templates): the heading axis
             (``heading_axis``) is left out of |P_i - P_j|, and a loop closure takes the
             heading from the view instead of the experience.
         heading_offset_rad : with ``heading_free``: how far the estimated heading is off
             now relative to when the view's template was learnt (the bearing shift of the
             match, :attr:`slam.local_view.ViewResult.heading_offset_rad`). A closure
-            corrects the estimate's heading by it, and its link carries it to the map.
+            corrects the estimate's heading by it, and its link carries it to the map. With
+            several view ids: one offset per id (NaN: none measured, taken as 0), and a
+            closure takes the one of the experience's view.
+        view_distance : with several view ids: |V_i - V_j| of eq. (28) for an experience of
+            each (in [0, 1]; default 0): a graded view cell, the frame's difference from
+            the template over the largest a match may have.
 
         A closure snaps the position onto the experience in x and y and keeps the height:
         the height comes from the altimeter, and the link carries the map's height
@@ -443,11 +485,12 @@ class ExperienceMap:
         if pc.shape != self.grid_shape_cells.shape or not np.all(np.isfinite(pc)):
             raise InputError(f"experience map: pose_cell_centroid must be {self.grid_shape_cells.size} finite "
                              f"values, got {pose_cell_centroid!r}")
-        if isinstance(view_id, bool) or int(view_id) != view_id or view_id < 0:
-            raise InputError(f"experience map: view_id must be an integer >= 0, got {view_id!r}")
-        if not math.isfinite(heading_offset_rad):
-            raise InputError(f"experience map: heading_offset_rad must be finite, got {heading_offset_rad!r}")
-        view_id = int(view_id)
+        views = _view_ids(view_id)
+        offsets = _heading_offsets(heading_offset_rad, views.size)
+        vdist = np.zeros(views.size) if view_distance is None else np.asarray(view_distance, dtype=np.float64)
+        if vdist.shape != views.shape or not np.all((vdist >= 0) & (vdist <= 1)):
+            raise InputError(f"experience map: view_distance must be {views.size} values in [0, 1], got {view_distance!r}")
+        view_id = int(views[0])
         heading_free = bool(heading_free) and self.heading_axis is not None
         self.last_scored = self.last_examined = 0
 
@@ -465,7 +508,12 @@ class ExperienceMap:
         if cand.size:
             axes = self._place_axes if heading_free else slice(None)
             dist = torus_distance_cells(self._pc[cand][:, axes], pc[None, axes], self.grid_shape_cells[axes])
-            score = p.mu_p * dist + p.mu_v * (self._view[cand] != view_id)                    # eq. (28)
+            # |V_i - V_j|: 1 for a view the frame does not match, else its graded distance
+            order = np.argsort(views, kind="stable")
+            pos = np.clip(np.searchsorted(views[order], self._view[cand]), 0, views.size - 1)
+            hit = views[order][pos] == self._view[cand]
+            vterm = np.where(hit, vdist[order][pos], 1.0)
+            score = p.mu_p * dist + p.mu_v * vterm                                           # eq. (28)
             k = int(np.argmin(score))
             best, best_score = int(cand[k]), float(score[k])
         created = closure = False
@@ -480,6 +528,8 @@ class ExperienceMap:
             loop_m = self._path_m - self._path[best]
             if key not in self._linked and loop_m >= p.min_loop_length_m:
                 i = self._current
+                seen = np.flatnonzero(views == self._view[best])
+                heading_offset_rad = float(offsets[seen[0]]) if seen.size else 0.0
                 if heading_free:
                     # the link carries the map's heading difference plus the drift the view saw
                     self._acc_yaw = float(wrap_angle_rad(self._yaw[best] - self._yaw[i] + heading_offset_rad))
@@ -505,7 +555,8 @@ class ExperienceMap:
         if closure or (self.loop_closures and p.relaxation_loops):
             # without a cycle every link is satisfied by construction: nothing to relax
             self.relax(p.relaxation_loops)
-        return ExpUpdate(self._current, created, closure, best_score)
+        revisit = not created and self._path_m - self._path[self._current] >= p.min_loop_length_m
+        return ExpUpdate(self._current, created, closure, best_score, bool(revisit))
 
     def correct_heading(self, offset_rad: float, gain: float) -> None:
         """Turn the estimate's heading by -gain x offset (a familiar down view measured the

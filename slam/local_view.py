@@ -93,6 +93,16 @@ class LocalViewParams:
     bearing_shift_range : largest circular shift tried, in bearings, each way (eq. 13's s
         for down templates); 6 of 72 is 30 degrees, far more than the heading error of
         the gyroscope over a flight (3.4 degrees at the end of T4, seed 0).
+    match_threshold_ratio : a template is one of a familiar view's matches
+        (:attr:`ViewResult.matches`) for the experience map when its difference is within
+        this many times the threshold (the best must still be within the threshold
+        itself; a view injects only through those within it, ``close_matches``: at 1.5
+        they took places 1-2 m back on the first lap of the laps flight and dragged the
+        packet 1.6 m behind). A place seen
+        again matches the template it was mapped with only as well as the templates
+        spaced one threshold apart allow: 1.0 left the experience of the place out of the
+        matches on a fifth of the frames of the laps flight's later laps (seed 0, 75-150
+        s), and each such frame made a new experience (docs/design.md#look-alike-views).
     down_template_threshold : like ``new_template_threshold``, for down templates. 0.022:
         on the return of T2 and T4 (seeds 0 and 1, above 1.5 m) the launch place seen
         again differs from its templates by 0.016-0.020 (median), while places 1-2.5 m
@@ -119,6 +129,7 @@ class LocalViewParams:
     heading_height_tolerance: float = 0.1
     heading_max_difference: float = 0.016
     heading_min_rise: float = 0.1
+    match_threshold_ratio: float = 1.5
 
     def __post_init__(self) -> None:
         name = type(self).__name__
@@ -168,6 +179,8 @@ class LocalViewParams:
         if not self.down_template_threshold > 0:
             raise ParameterError(f"{name}.down_template_threshold: must be > 0, got "
                                  f"{self.down_template_threshold!r}")
+        if not self.match_threshold_ratio >= 1:
+            raise ParameterError(f"{name}.match_threshold_ratio: must be >= 1, got {self.match_threshold_ratio!r}")
         if not self.activity_peak > 0:
             raise ParameterError(f"{name}.activity_peak: must be > 0, got {self.activity_peak!r}")
         if not 0.0 <= self.activity_decay < 1.0:
@@ -194,6 +207,16 @@ class ViewResult(NamedTuple):
         relative to its error when the template was learnt
         (docs/design.md#heading-from-views); 0 for front views.
     heading_measured : the offset was measured (a familiar down view centred on the nadir).
+    matches : every template the frame matches (difference within the threshold that makes
+        a view familiar), best first; a new view: its new template only. In a repetitive
+        world a place looks like others a ground period away, and the best of eq. (13) is
+        any of them: the loop picks among the matches by the packet and the map
+        (docs/design.md#look-alike-views).
+    match_offsets_rad : down views: the heading offset measured against each of
+        ``matches`` (as ``heading_offset_rad`` for the best), NaN where none is measured.
+    match_differences : eq. (13)'s difference of each of ``matches``.
+    close_matches : how many of ``matches`` (the first) lie within the threshold itself;
+        the others within ``match_threshold_ratio`` times it.
     """
 
     template_id: int
@@ -203,6 +226,10 @@ class ViewResult(NamedTuple):
     activity: np.ndarray
     heading_offset_rad: float = 0.0
     heading_measured: bool = False
+    matches: np.ndarray = np.zeros(0, dtype=np.int64)
+    match_offsets_rad: np.ndarray = np.zeros(0)
+    close_matches: int = 0
+    match_differences: np.ndarray = np.zeros(0)
 
 
 def _check_image(image: Any, min_width_px: int) -> np.ndarray:
@@ -442,24 +469,33 @@ class LocalView:
         if self.down_camera is None:
             raise InputError("local view: this view takes front frames (observe); give down_camera")
         patch = ring_patch(image, yaw_rad, height_m, self.down_camera, p)
-        diffs, shifts, curves = self._match_down(patch)
+        diffs, shifts, curves = self._match_down(patch, p.match_threshold_ratio * p.down_template_threshold)
         view = self._decide(patch.ravel(), diffs, shifts, p.down_template_threshold, height_m)
         if view.is_new:
             return view
-        if not nadir_centred(height_m, image.shape, self.down_camera, p):
-            return view  # no heading from a patch turned about the wrong point
-        if not abs(height_m / self._height[view.template_id] - 1.0) <= p.heading_height_tolerance:
-            return view  # a patch spans a height-proportional disc: seen from elsewhere, no heading
-        k = view.template_id
-        b = view.shift_px + p.bearing_shift_range
+        centred = nadir_centred(height_m, image.shape, self.down_camera, p)
+        offsets = np.array([self._heading_offset(j, diffs, shifts, curves, height_m) if centred else math.nan
+                            for j in view.matches])
+        view = view._replace(match_offsets_rad=offsets)
+        if not math.isfinite(offsets[0]):
+            return view
+        return view._replace(heading_offset_rad=float(offsets[0]), heading_measured=True)
+
+    def _heading_offset(self, k: int, diffs: np.ndarray, shifts: np.ndarray, curves: np.ndarray,
+                        height_m: float) -> float:
+        """The heading offset measured by the match with template ``k`` (rad), NaN if its
+        match gives none (docs/design.md#heading-from-views)."""
+        p = self.params
+        if not abs(height_m / self._height[k] - 1.0) <= p.heading_height_tolerance:
+            return math.nan  # a patch spans a height-proportional disc: seen from elsewhere, no heading
+        b = int(shifts[k]) + p.bearing_shift_range
         curve = curves[k]
         rise = min(curve[b - 1], curve[b + 1]) - curve[b] if 0 < b < curve.size - 1 else 0.0
-        if not (view.difference <= p.heading_max_difference and rise >= p.heading_min_rise * view.difference):
-            return view  # a poor or flat match: its bearing is no measurement
+        if not (diffs[k] <= p.heading_max_difference and rise >= p.heading_min_rise * diffs[k]):
+            return math.nan  # a poor or flat match: its bearing is no measurement
         frac = refine_shift(curve, b)
         # a ground feature at bearing phi appears at phi - (heading error) in the patch
-        return view._replace(heading_offset_rad=(view.shift_px + frac) * 2.0 * math.pi / p.bearing_count,
-                             heading_measured=True)
+        return (int(shifts[k]) + frac) * 2.0 * math.pi / p.bearing_count
 
     #: below this many templates every one is compared (the bound costs a pass of its own)
     PRUNE_MIN_TEMPLATES = 32
@@ -470,19 +506,21 @@ class LocalView:
     #: rounding is far below it
     PRUNE_MARGIN = 1e-9
 
-    def _match_down(self, patch: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _match_down(self, patch: np.ndarray, threshold: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """eq. (13) for a down patch against the templates: (differences, shifts, curves) per
         template, as :func:`match_ring_patch` gives them for every template that can be the
-        best; the others get an infinite difference (and a zero shift and curve).
+        best or lie within ``threshold`` (a match, :attr:`ViewResult.matches`); the others get
+        an infinite difference (and a zero shift and curve).
 
         A circular shift of the bearings permutes each ring, and over all permutations the
         mean absolute difference of two rings is smallest between their values sorted (the
         optimal matching on a line), so the mean over the rings of |sort(template ring) -
         sort(patch ring)| is a lower bound of f at every shift. A template whose bound
-        exceeds the best difference found among the templates of the smallest bounds (plus
-        :attr:`PRUNE_MARGIN`) cannot be the best; every template that can be the best or tie
-        it is compared, so the argmin of eq. (13), its difference and its curve are those of
-        the full comparison (tested; ``prune = False`` compares all)."""
+        exceeds both the threshold and the best difference found among the templates of the
+        smallest bounds (plus :attr:`PRUNE_MARGIN`) can be neither the best nor a match;
+        every template that can be the best, tie it or match is compared, so the argmin of
+        eq. (13), the matches, their differences and curves are those of the full comparison
+        (tested; ``prune = False`` compares all)."""
         p = self.params
         n = self._n
         shape = (n, p.ring_count, p.bearing_count)
@@ -494,7 +532,7 @@ class LocalView:
         bound = np.abs(self._sorted[:n] - patch_sorted[None, :]).mean(axis=1)
         first = np.argpartition(bound, self.PRUNE_FIRST)[: self.PRUNE_FIRST]
         best = float(match_ring_patch(patch, templates[np.sort(first)], p.bearing_shift_range)[0].min())
-        keep = np.flatnonzero(bound <= best + self.PRUNE_MARGIN)   # includes those of `first` that matter
+        keep = np.flatnonzero(bound <= max(best, threshold) + self.PRUNE_MARGIN)   # includes those of `first` that matter
         d, s, c = match_ring_patch(patch, templates[keep], p.bearing_shift_range, with_curve=True)
         self.last_scored = int(keep.size)
         diffs = np.full(n, np.inf)
@@ -514,7 +552,14 @@ class LocalView:
         is_new = not difference <= threshold
         if is_new:
             k, shift = self._append(template, height_m), 0
+            matches = np.array([k], dtype=np.int64)
+        else:
+            matches = np.flatnonzero(diffs <= p.match_threshold_ratio * threshold)
+            matches = matches[np.argsort(diffs[matches], kind="stable")]   # the best (lowest index of ties) first
+        close = int(np.count_nonzero(diffs[matches] <= threshold)) if not is_new else 1
         act = self._activity[: self._n]
         act *= p.activity_decay
         act[k] = p.activity_peak
-        return ViewResult(k, is_new, difference, shift, act.copy())
+        return ViewResult(k, is_new, difference, shift, act.copy(), matches=matches,
+                          match_offsets_rad=np.full(matches.size, math.nan), close_matches=close,
+                          match_differences=np.zeros(1) if is_new else diffs[matches].astype(np.float64))

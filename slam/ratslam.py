@@ -76,6 +76,12 @@ class RatSlamParams:
     max_heading_offset_deg : a bearing shift beyond this is taken for a false match and not
         used (the gyroscope drifts a few degrees a minute; corrected every frame the
         estimate's error stays under 1 degree, docs/design.md#heading-from-views).
+    inject_experiences : an experience links to both packets when it is made (eq. 26 with
+        the experience, a view at a place of the map, as the view cell), and a revisit of it
+        (``ExpUpdate.revisit``) injects them. Off by default: on the first 200 s of the laps
+        flight (seed 0) it held the packet behind the drone (a pattern learnt one frame
+        back injected all through the next), 3.8 m off by 125 s against 0.4 m without it,
+        and the map made more experiences (docs/design.md#look-alike-views).
     """
 
     cell_size_m: float = 1.0
@@ -84,12 +90,14 @@ class RatSlamParams:
     inject_max_cells: float = 2.0
     heading_gain: float = 0.3
     max_heading_offset_deg: float = 3.0
+    inject_experiences: bool = False
 
     def __post_init__(self) -> None:
         from hwsim.params import check_bool, check_integer
 
         check_field(self, "cell_size_m", positive=True)
         check_field(self, "inject_familiar_views", check_bool)
+        check_field(self, "inject_experiences", check_bool)
         check_field(self, "inject_min_age_templates", check_integer, minimum=0)
         check_field(self, "heading_gain", nonneg=True)
         check_field(self, "inject_max_cells", positive=True)
@@ -257,7 +265,10 @@ class RatSlam:
         self.em = ExperienceMap(grid, cfg.experience_map, start_xyz_m=start_xyz_m, start_yaw_rad=start_yaw_rad,
                                 heading_axis=3)
         self._last_view: ViewResult | None = None
-        self._link_pose: dict[int, NDArray[np.float64]] = {}   # P where each view was linked
+        self._link_pose: dict[Any, NDArray[np.float64]] = {}   # P where each view / experience was linked
+        self._link_yaw: dict[Any, float] = {}   # the estimate's heading when each was linked (rad)
+        self._revisit: tuple[int, float] | None = None   # (experience, heading offset) to inject next frame
+        self.experiences_injected = 0
         self.split_frames = {"pose_cells_xyz": 0, "pose_cells_yaw": 0}
         self.views_injected = 0
         self.heading_corrections = 0
@@ -306,39 +317,63 @@ class RatSlam:
         """Stage 1: the odometry of the interval moves the estimate (eqs. 29-30)."""
         self.em.integrate(frame.delta_body_m, frame.delta_yaw_rad)
 
-    def _injections(self) -> tuple[Any, Any]:
+    def _injections(self, mid_turn_rad: float = 0.0) -> tuple[Any, Any]:
         """The familiar view of the last frame, as injections into both networks (eq. 26).
 
-        The (x', y', z') network takes the cells linked to the view, if its packet is within
-        ``inject_max_cells`` of where they were; the heading network takes the linked x', y'
-        at its own decoded heading corrected by the view's bearing shift: a world-aligned
-        down view says how far the heading estimate has drifted, not which way the drone
-        faced when the view was learnt."""
+        Of the templates the view matches (its look-alikes, ``ViewResult.matches``), the one
+        linked nearest to the (x', y', z') packet injects, if within ``inject_max_cells`` of
+        it: in a repetitive world the best match of eq. (13) is any place a ground period
+        away, the packet says which (docs/design.md#look-alike-views). The (x', y', z')
+        network takes the cells linked to that template; the heading network takes the
+        linked x', y' at its own decoded heading corrected by the bearing shift against that
+        template: a world-aligned down view says how far the heading estimate has drifted,
+        not which way the drone faced when the view was learnt."""
         cfg, view = self.config, self._last_view
+        if self._revisit is not None:
+            e, offset = self._revisit
+            self.experiences_injected += 1
+            return self._inject_links(("experience", e), 1.0, offset, mid_turn_rad)
         if view is None or view.is_new or not cfg.ratslam.inject_familiar_views:
             return None, None
-        if self.local_view.n_templates - 1 - view.template_id < cfg.ratslam.inject_min_age_templates:
-            return None, None
-        k = view.template_id
-        if k not in self._link_pose:
+        newest = self.local_view.n_templates - 1
+        ids = [int(j) for j in view.matches[: view.close_matches]
+               if newest - j >= cfg.ratslam.inject_min_age_templates and int(j) in self._link_pose]
+        if not ids:
             return None, None
         here = self.net_xyz.pose_cells()
         n = np.array(self.config.pose_cells_xyz.shape, dtype=np.float64)
-        d = np.abs(here - self._link_pose[k][:3]) % n
-        if not np.sqrt(np.sum(np.minimum(d, n - d) ** 2)) <= cfg.ratslam.inject_max_cells:
+        d = np.abs(here[None, :] - np.array([self._link_pose[j][:3] for j in ids])) % n
+        dist = np.sqrt(np.sum(np.minimum(d, n - d) ** 2, axis=1))
+        best = int(np.argmin(dist))
+        if not dist[best] <= cfg.ratslam.inject_max_cells:
             return None, None
-        act = float(view.activity[k])
-        inj_xyz = self.net_xyz.injection(k, act)
-        if self.local_view.heading_invariant:
-            offset = self._heading_offset(view) or 0.0
-            theta_now = float(self.net_yaw.pose_cells()[2])
-            target = theta_now - offset * self.n_theta / (2.0 * math.pi)
-            shift = int(round(((target - self._link_pose[k][3] + self.n_theta / 2) % self.n_theta) - self.n_theta / 2))
-        else:  # a front view faces the way it was learnt: its heading is the learnt one
-            shift = 0
-        inj_yaw = self.net_yaw.injection(k, act, (0, 0, shift))
+        k = ids[best]
+        offset = self._plausible(float(view.match_offsets_rad[list(view.matches).index(k)])) or 0.0
         self.views_injected += 1
-        return inj_xyz, inj_yaw
+        return self._inject_links(k, float(view.activity[view.template_id]), offset, mid_turn_rad)
+
+    def _inject_links(self, key, activity: float, offset_rad: float, mid_turn_rad: float = 0.0) -> tuple[Any, Any]:
+        """The injections of the links learnt under ``key`` (a template or an experience):
+        the (x', y', z') network's as learnt; the heading network's moved on theta' by the
+        drone's turn since the links were learnt: the learnt heading plus the bearing shift
+        (down views; a front view faces the way it was learnt, so its heading is the learnt
+        one).
+
+        A down patch is cut at the estimate's heading, so its offset is the estimate's
+        error now minus its error then; the estimate's turn since then minus the offset is
+        the true turn (docs/design.md#look-alike-views). Not the network's heading now
+        minus the offset: that pins the packet where it is (measured: hovering at a
+        corner while turning, the heading network stayed behind by a cell a frame, 90
+        degrees in 10 s). ``mid_turn_rad`` is the estimate's turn over half of the frame
+        the injection runs in, so the pattern sits where the packet is mid-frame."""
+        inj_xyz = self.net_xyz.injection(key, activity)
+        if self.local_view.heading_invariant:
+            turn = float(self.em.current_pose()[1]) - mid_turn_rad - self._link_yaw[key] - offset_rad
+            shift = int(round(((turn * self.n_theta / (2.0 * math.pi) + self.n_theta / 2) % self.n_theta)
+                              - self.n_theta / 2))
+        else:
+            shift = 0
+        return inj_xyz, self.net_yaw.injection(key, activity, (0, 0, shift))
 
     def path_integrate(self, frame: FrameInput):
         """Stage 2: the interval's neuron steps of both networks (eq. 23: the rates)."""
@@ -348,7 +383,7 @@ class RatSlam:
         yaw_rate = frame.delta_yaw_rad / dt
         k_cells = self.dt_s / self.config.ratslam.cell_size_m          # eq. (23): k = dt / cell size
         k_theta = self.dt_s * self.n_theta / (2.0 * math.pi)
-        inj_xyz, inj_yaw = self._injections()
+        inj_xyz, inj_yaw = self._injections(0.5 * frame.delta_yaw_rad)
         self.net_yaw.start_frame()
         headings = self.net_yaw.run_steps(n_steps, v[:2], k_cells, yaw_rate * k_theta,
                                           heading_offset_rad=self.start_yaw_rad, injection=inj_yaw)
@@ -394,9 +429,13 @@ class RatSlam:
         """The view's heading offset, if it measured one within the plausible range."""
         if not view.heading_measured:
             return None
-        if abs(view.heading_offset_rad) > math.radians(self.config.ratslam.max_heading_offset_deg):
-            return None
-        return view.heading_offset_rad
+        return self._plausible(view.heading_offset_rad)
+
+    def _plausible(self, offset_rad: float) -> float | None:
+        """A measured heading offset within ``max_heading_offset_deg``, else None."""
+        if not abs(offset_rad) <= math.radians(self.config.ratslam.max_heading_offset_deg):
+            return None   # NaN (none measured) included
+        return offset_rad
 
     def map(self, view: ViewResult, activity) -> None:
         """Stage 4: the experience map (eqs. 27-31) and the heading from a familiar view."""
@@ -406,10 +445,27 @@ class RatSlam:
             raise NetworkSilent(f"{name}: the network decodes no pose at t = {self.t_s:.1f} s")
         free = self.local_view.heading_invariant
         offset = self._heading_offset(view)
-        upd = self.em.match(pc, view.template_id, heading_free=free,
-                            heading_offset_rad=0.0 if offset is None else offset)
+        if free and not view.is_new:
+            offsets = [math.nan if self._plausible(float(o)) is None else float(o) for o in view.match_offsets_rad]
+        else:
+            offsets = [math.nan] * len(view.matches)
+        lv = self.config.local_view
+        widest = lv.match_threshold_ratio * (lv.down_template_threshold if free else lv.new_template_threshold)
+        vdist = np.clip(view.match_differences / widest, 0.0, 1.0) if not view.is_new else np.zeros(1)
+        upd = self.em.match(pc, view.matches, heading_free=free, heading_offset_rad=offsets, view_distance=vdist)
+        self._revisit = None
         if upd.created:
             self.experience_frame[upd.experience_id] = self.frame_index
+            if self.config.ratslam.inject_experiences:
+                key = ("experience", upd.experience_id)
+                self.net_xyz.learn_view(key)
+                self.net_yaw.learn_view(key)
+                self._link_pose[key] = pc
+                self._link_yaw[key] = float(self.em.current_pose()[1])
+        elif upd.revisit and ("experience", upd.experience_id) in self._link_pose:
+            seen = np.flatnonzero(view.matches == self.em.view_ids[upd.experience_id])
+            e_offset = offsets[int(seen[0])] if seen.size else math.nan
+            self._revisit = (upd.experience_id, 0.0 if math.isnan(e_offset) else e_offset)
         if upd.loop_closure:
             self.closures.append((self.frame_index, upd.experience_id))
         gain = self.config.ratslam.heading_gain
@@ -423,6 +479,7 @@ class RatSlam:
             self.net_xyz.learn_view(view.template_id)
             self.net_yaw.learn_view(view.template_id)
             self._link_pose[view.template_id] = self.pose_cells()
+            self._link_yaw[view.template_id] = float(self.em.current_pose()[1])
 
     def _record_drift(self) -> None:
         """Per frame and network: M quantiles, and the frame's spikes per neuron step (a
@@ -582,6 +639,7 @@ def run_ratslam(dataset, config: RatSlamConfig | None = None, progress: bool = F
         "view_templates": int(slam.local_view.n_templates),
         "view_camera": "down" if slam.local_view.heading_invariant else "front",
         "views_injected": int(slam.views_injected),
+        "experiences_injected": int(slam.experiences_injected),
         "heading_corrections": int(slam.heading_corrections),
         "frames": int(n),
         "flight_time_s": flight,

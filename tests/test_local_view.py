@@ -342,8 +342,10 @@ def test_pruned_down_match_equals_the_full_comparison(ground):
     difference found: along a flight over the repetitive world (a look-alike place every
     4 m, so many templates are close), with exact copies of templates among them (ties: the
     lowest index wins in both), each frame's view (template, new or not, difference, shift,
-    heading offset) is that of the comparison of every template, and the ruled-out ones
-    differ by more than the best (the bound holds). Here a quarter are ruled out."""
+    heading offset, the matches and their offsets) is that of the comparison of every
+    template, and the ruled-out ones differ by more than the best (the bound holds). For
+    the best alone (threshold 0) a quarter are ruled out here; with the matches (every
+    template within the familiar threshold) nearly none in this world of look-alikes."""
     _, view = ground
     p = LocalViewParams()
     views = [LocalView(p, DOWN_CAMERA, prune=True), LocalView(p, DOWN_CAMERA, prune=False)]
@@ -357,17 +359,21 @@ def test_pruned_down_match_equals_the_full_comparison(ground):
         assert a.template_id == b.template_id and a.is_new == b.is_new and a.shift_px == b.shift_px
         assert a.difference == b.difference and a.heading_offset_rad == b.heading_offset_rad
         assert a.heading_measured == b.heading_measured and np.array_equal(a.activity, b.activity)
+        assert np.array_equal(a.matches, b.matches) and a.matches[0] == a.template_id
+        assert np.array_equal(a.match_offsets_rad, b.match_offsets_rad, equal_nan=True)
         if k == 80:   # copies of the first templates: ties of every difference with them
             for v in views:
                 for j in range(4):
                     v._append(v.templates[j].copy(), v._height[j])
         if views[0].n_templates >= LocalView.PRUNE_MIN_TEMPLATES:
+            patch = ring_patch(img, yaw + 0.01, 4.0, DOWN_CAMERA, p)
+            d_full = views[1]._match_down(patch)[0]
+            for threshold in (0.0, p.down_template_threshold):
+                d_pruned = views[0]._match_down(patch, threshold)[0]
+                kept = np.isfinite(d_pruned)
+                assert np.array_equal(d_pruned[kept], d_full[kept])
+                assert np.all(d_full[~kept] > max(d_full.min(), threshold))
+            views[0]._match_down(patch)
             scored += views[0].last_scored
             total += views[0].n_templates
-            patch = ring_patch(img, yaw + 0.01, 4.0, DOWN_CAMERA, p)
-            d_pruned = views[0]._match_down(patch)[0]
-            d_full = views[1]._match_down(patch)[0]
-            kept = np.isfinite(d_pruned)
-            assert np.array_equal(d_pruned[kept], d_full[kept])
-            assert np.all(d_full[~kept] > d_full.min())
     assert views[0].n_templates > 40 and scored < 0.8 * total   # measured: 74 %
