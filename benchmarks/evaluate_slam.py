@@ -25,6 +25,7 @@ import argparse
 import csv
 import io
 import json
+import math
 import os
 import sys
 import time
@@ -41,7 +42,18 @@ SILENCED = {"pose_cells_xyz": {"exc_current_a": 1e-15, "bias_a": 0.0},
             "pose_cells_yaw": {"exc_current_a": 1e-15, "bias_a": 0.0}}
 KEEP = ("rmse_m", "odometry_rmse_m", "loop_closures", "false_closures", "closure_true_distance_max_m",
         "experiences", "view_templates", "views_injected", "heading_corrections", "split_frames",
-        "silent_steps", "spikes", "frames", "flight_time_s", "wall_time_s", "real_time_factor")
+        "silent_steps", "spikes", "frames", "flight_time_s", "wall_time_s", "real_time_factor",
+        "experiences_at_minute")
+
+
+def growth_after_minute_5(counts: list[int] | None) -> float:
+    """The largest growth of the map in a minute after the fifth, in % of its size at the
+    minute's start (issue 10 asks under 10 % per lap on the repeated laps; a lap of the
+    `laps` flight is about a minute); NaN for a flight of 6 minutes or less."""
+    if not counts or len(counts) < 6:
+        return math.nan
+    c = np.asarray(counts, dtype=np.float64)
+    return float(np.max((c[5:] - c[4:-1]) / c[4:-1]) * 100.0)
 
 
 def run_key(flight: str, source: str, seed: int, silenced: bool = False) -> str:
@@ -78,8 +90,9 @@ def table(rows: list[dict], flights: list[str], sources: list[str]) -> str:
     """The markdown table: per flight and source, mean and worst over seeds."""
     out = io.StringIO()
     out.write("| flight | odometry source | seeds | RMSE SLAM mean / worst [m] | RMSE odometry mean / worst [m] "
-              "| SLAM < odometry | closures | false closures | experiences | paper [m] | silenced |\n")
-    out.write("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|\n")
+              "| SLAM < odometry | closures | false closures | experiences | map growth after minute 5, worst [%/min] "
+              "| paper [m] | silenced |\n")
+    out.write("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|\n")
     for flight in flights:
         for source in sources:
             runs = [r for r in rows if r["flight"] == flight and r["source"] == source and not r["silenced"]
@@ -94,11 +107,14 @@ def table(rows: list[dict], flights: list[str], sources: list[str]) -> str:
             if len(sil_txt) > 60:
                 sil_txt = sil_txt.split(":")[0] + ": silent at " + sil_txt.split("t = ")[-1].split(")")[0]
             paper = PAPER_RMSE_M.get(flight)
+            growth = [growth_after_minute_5(r.get("experiences_at_minute")) for r in runs]
+            growth = [g for g in growth if not math.isnan(g)]
+            growth_txt = f"{max(growth):.1f}" if growth else ""
             out.write(f"| {flight} | {source} | {len(runs)} | {s.mean():.2f} / {s.max():.2f} | "
                       f"{o.mean():.2f} / {o.max():.2f} | {better}/{len(runs)} | "
                       f"{np.mean([r['loop_closures'] for r in runs]):.1f} | "
                       f"{sum(r['false_closures'] for r in runs)} | "
-                      f"{np.mean([r['experiences'] for r in runs]):.0f} | "
+                      f"{np.mean([r['experiences'] for r in runs]):.0f} | {growth_txt} | "
                       f"{'' if paper is None else f'{paper:.2f}'} | {sil_txt} |\n")
     return out.getvalue()
 

@@ -75,7 +75,10 @@ class RatSlamParams:
         estimate's heading each frame (0: only loop closures correct heading).
     max_heading_offset_deg : a bearing shift beyond this is taken for a false match and not
         used (the gyroscope drifts a few degrees a minute; corrected every frame the
-        estimate's error stays under 1 degree, docs/design.md#heading-from-views).
+        estimate's error stays under 1 degree, docs/design.md#heading-from-views). 10: at
+        3 the laps flight (seed 0) lost its heading for good at 380 s: the error passed 3
+        degrees in 10 s, the views measured it (-4.4 degrees against -4.0) and the gate
+        refused every measurement from then on; 15 degrees by 470 s, 71 false closures.
     inject_experiences : an experience links to both packets when it is made (eq. 26 with
         the experience, a view at a place of the map, as the view cell), and a revisit of it
         (``ExpUpdate.revisit``) injects them. Off by default: on the first 200 s of the laps
@@ -89,7 +92,7 @@ class RatSlamParams:
     inject_min_age_templates: int = 10
     inject_max_cells: float = 2.0
     heading_gain: float = 0.3
-    max_heading_offset_deg: float = 3.0
+    max_heading_offset_deg: float = 10.0
     inject_experiences: bool = False
 
     def __post_init__(self) -> None:
@@ -546,6 +549,17 @@ def packet_rate_minutes(drift: dict[str, list]) -> dict[str, Any]:
 FALSE_CLOSURE_M = 2.0   # issue 10: a closure more than 2 m from where its experience was made is false
 
 
+def experiences_at_minute(experience_frame: dict[int, int], t_s: NDArray) -> list[int]:
+    """The map's size at each whole minute of the flight (60 s, 120 s, ... after its first
+    frame): how the map grows with the flight time (docs/design.md#look-alike-views)."""
+    t_s = np.asarray(t_s, dtype=np.float64)
+    if t_s.size == 0:
+        return []
+    made = np.sort(t_s[np.fromiter(experience_frame.values(), dtype=np.int64)] - t_s[0])
+    minutes = np.arange(1, int((t_s[-1] - t_s[0]) // 60.0) + 1) * 60.0
+    return [int(v) for v in np.searchsorted(made, minutes, side="right")]
+
+
 def closure_check(closures: list[tuple[int, int]], experience_frame: dict[int, int],
                   groundtruth_xyz_m: NDArray[np.float64]) -> dict[str, Any]:
     """How far each closure really was from the place its experience was made (ground truth
@@ -659,6 +673,7 @@ def run_ratslam(dataset, config: RatSlamConfig | None = None, progress: bool = F
                                  for name, v in work.items()}
     work["frame_wall_s"] = frame_wall
     metrics.update(closure_check(slam.closures, slam.experience_frame, gt_xyz))
+    metrics["experiences_at_minute"] = experiences_at_minute(slam.experience_frame, t)
     metrics["packet_rate_minutes"] = packet_rate_minutes(slam.drift)
     drift = {k: np.asarray(v, dtype=np.float64) for k, v in slam.drift.items()}
     return RunResult(t, est_xyz, est_yaw, odo_xyz, odo_yaw, gt_xyz, gt_yaw, slam.em, counters, metrics, timing,

@@ -683,3 +683,58 @@ def test_compiled_wrap_equals_wrap_angle_rad():
                         np.random.default_rng(6).normal(0.0, 1e-3, 10_000)])
     assert np.array_equal(wrap_all(x), wrap_angle_rad(x))
     assert np.array_equal(np.signbit(wrap_all(x)), np.signbit(wrap_angle_rad(x)))
+
+
+def _three_places():
+    """Experiences 0, 1, 2 made with views 0, 1, 2 at P = 0, 3, 6 cells along x' (and the
+    map 0, 3, 6 m along x); the paper's rule for loops (min_loop_length_m = 0)."""
+    em = ExperienceMap((24, 24, 24, 36), ExperienceMapParams(min_loop_length_m=0.0))
+    em.update([0, 0, 0], 0.0, [0, 0, 0, 0], 0)
+    em.update([3, 0, 0], 0.0, [3, 0, 0, 0], 1)
+    em.update([3, 0, 0], 0.0, [6, 0, 0, 0], 2)
+    return em
+
+
+def test_a_frame_that_matches_several_views_matches_an_experience_of_any():
+    """A view in a world of look-alikes matches several templates (ViewResult.matches):
+    |V_i - V_j| is 0 for an experience of any of them (docs/design.md#look-alike-views).
+    Ablation: the best template alone (here view 5, no experience) makes a new experience."""
+    em = _three_places()
+    em.integrate([-2.8, 0, 0], 0.0)          # flown back to experience 1's place
+    r = em.match([3.2, 0, 0, 0], [5, 1])     # its P, its view among the matches
+    assert (r.experience_id, r.created) == (1, False)
+    em = _three_places()
+    em.integrate([-2.8, 0, 0], 0.0)
+    r = em.match([3.2, 0, 0, 0], 5)
+    assert r.created and em.n_experiences == 4
+
+
+def test_graded_view_distance_picks_the_experience_seen_best():
+    """With view_distance, eq. (28)'s view term is graded: of two experiences at the same P,
+    the one whose template the frame differs from least wins; a distance that, with the
+    packets' distance, reaches s_max matches none."""
+    for dist, expected in (([0.1, 0.8], 1), ([0.8, 0.1], 0)):
+        em = ExperienceMap((24, 24, 24, 36), ExperienceMapParams(min_loop_length_m=0.0, max_match_distance_m=5.0))
+        em.update([0, 0, 0], 0.0, [0, 0, 0, 0], 0)
+        em.update([0.5, 0, 0], 0.0, [0.5, 0, 0, 0], 1)
+        em.update([3, 0, 0], 0.0, [3.5, 0, 0, 0], 2)
+        em.update([-3, 0, 0], 0.0, [0.5, 0, 0, 0], 9)    # a new view 9 back near both
+        r = em.match([0.25, 0, 0, 0], [1, 0], view_distance=dist)
+        assert (r.experience_id, r.created) == (expected, False), dist
+    em = _three_places()
+    em.integrate([-2.5, 0, 0], 0.0)
+    r = em.match([3.5, 0, 0, 0], [1], view_distance=[0.9])   # S = 0.5 x 0.5 + 0.9 >= 1
+    assert r.created
+
+
+@pytest.mark.parametrize("kwargs", [dict(view_id=[]), dict(view_id=[1.5]), dict(view_id=[1, -1]),
+                                    dict(view_id=True), dict(view_id=[1, 2], heading_offset_rad=[0.0]),
+                                    dict(view_id=[1, 2], heading_offset_rad=[0.0, math.inf]),
+                                    dict(view_id=1, heading_offset_rad=math.nan),
+                                    dict(view_id=[1, 2], view_distance=[0.0, 1.5]),
+                                    dict(view_id=[1, 2], view_distance=[0.0])])
+def test_bad_view_sets_are_one_line_input_errors(kwargs):
+    em = _three_places()
+    with pytest.raises(MemslamError) as info:
+        em.match([0, 0, 0, 0], **kwargs)
+    assert "\n" not in str(info.value) and "experience map" in str(info.value)

@@ -377,3 +377,48 @@ def test_pruned_down_match_equals_the_full_comparison(ground):
             scored += views[0].last_scored
             total += views[0].n_templates
     assert views[0].n_templates > 40 and scored < 0.8 * total   # measured: 74 %
+
+
+def test_a_view_of_a_repetitive_world_matches_its_look_alikes(ground):
+    """ViewResult.matches: over the repetitive world (a look-alike every 4 m) a familiar view
+    matches every template within match_threshold_ratio x the threshold, best first, those
+    within the threshold itself first (close_matches); their differences are eq. (13)'s
+    (match_ring_patch of each against the frame) and each offset is the heading offset its
+    own match gives (the best's is heading_offset_rad). Ablation: ratio 1 keeps only the
+    close ones, and here every familiar view had more matches than close ones.""" 
+    _, view = ground
+    p = LocalViewParams()
+    lv = LocalView(p, DOWN_CAMERA)
+    strict = LocalView(LocalViewParams(match_threshold_ratio=1.0), DOWN_CAMERA)
+    wider = familiar = 0
+    # 200 places over two ground periods each way
+    rng = np.random.default_rng(1)
+    places = [tuple(rng.uniform(0.0, 8.0, 2)) for _ in range(200)]
+    for k, (x, y) in enumerate(places):
+        img = view(x, y, 0.0)
+        v, w = lv.observe_down(img, 0.0, 4.0), strict.observe_down(img, 0.0, 4.0)
+        assert v.template_id == w.template_id and v.is_new == w.is_new
+        if v.is_new:
+            assert v.matches.tolist() == [v.template_id] and v.close_matches == 1
+            continue
+        assert v.matches[0] == v.template_id and 1 <= v.close_matches <= v.matches.size
+        d = v.match_differences
+        assert np.all(np.diff(d) >= 0) and np.all(d[: v.close_matches] <= p.down_template_threshold)
+        assert np.all(d <= p.match_threshold_ratio * p.down_template_threshold)
+        assert np.all(d[v.close_matches:] > p.down_template_threshold)
+        patch = ring_patch(img, 0.0, 4.0, DOWN_CAMERA, p)
+        n = lv.n_templates
+        ref = match_ring_patch(patch, lv.templates.reshape(n, p.ring_count, p.bearing_count), p.bearing_shift_range)[0]
+        assert np.array_equal(d, ref[v.matches])
+        assert np.array_equal(ref <= p.match_threshold_ratio * p.down_template_threshold,
+                              np.isin(np.arange(n), v.matches))
+        assert v.match_offsets_rad[0] == v.heading_offset_rad or not v.heading_measured
+        assert np.array_equal(w.matches, v.matches[: v.close_matches])
+        wider += v.matches.size > v.close_matches
+        familiar += 1
+    assert familiar > 20 and wider > 0.5 * familiar
+
+
+def test_match_threshold_ratio_below_one_is_refused():
+    with pytest.raises(ParameterError, match="match_threshold_ratio"):
+        LocalViewParams(match_threshold_ratio=0.9)

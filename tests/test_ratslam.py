@@ -192,11 +192,15 @@ def test_revisit_with_the_same_view_closes_a_loop(triangle_runs):
 def test_look_alike_place_elsewhere_closes_no_loop(triangle_runs):
     ds, res = triangle_runs["look-alike"]
     m = res.metrics
-    views = res.experience_map.view_ids
-    print(f"look-alike: {m['loop_closures']} loop closures; views of the first experiences "
-          f"{views[:3].tolist()}, of the last {views[-3:].tolist()}")
-    # the view does take the place 4 m away for the start (else this proves nothing) ...
-    assert set(views[-3:].tolist()) & set(views[:3].tolist())
+    from slam.local_view import LocalView
+
+    print(f"look-alike: {m['loop_closures']} loop closures, {m['views_injected']} views injected")
+    # the view does take the place 4 m away for the start (else this proves nothing): seen
+    # at the true heading and height, the last frame matches the first frame's template ...
+    lv = LocalView(LocalViewParams(), SIM.down_camera)
+    first = lv.observe_down(ds.down_frames[0], float(ds.yaw_rad[0]), float(ds.position_xyz_m[0, 2]))
+    last = lv.observe_down(ds.down_frames[-1], float(ds.yaw_rad[-1]), float(ds.position_xyz_m[-1, 2]))
+    assert first.is_new and not last.is_new and first.template_id in last.matches
     # ... but the packets are 4 cells away and the map 4 m: no match, no closure, and no
     # injection (the packet is beyond the 2-cell gate of the view's place)
     assert m["loop_closures"] == 0 and m["false_closures"] == 0
@@ -409,3 +413,94 @@ def test_streamed_flight_gives_the_run_of_the_dataset(short_flight):
         assert a.metrics[name] == b.metrics[name], name
     assert a.counters.to_dict() == b.counters.to_dict()
     assert "render" in b.timing_s and "render" not in a.timing_s
+
+
+def _old_heading_target(self, key, activity, offset_rad, mid_turn_rad=0.0):
+    """The heading injection before docs/design.md#look-alike-views: the linked pattern at
+    the heading the network decodes now minus the view's offset."""
+    inj_xyz = self.net_xyz.injection(key, activity)
+    target = float(self.net_yaw.pose_cells()[2]) - offset_rad * self.n_theta / (2.0 * math.pi)
+    shift = int(round(((target - self._link_pose[key][3] + self.n_theta / 2) % self.n_theta) - self.n_theta / 2))
+    return inj_xyz, self.net_yaw.injection(key, activity, (0, 0, shift))
+
+
+def _square_laps(tmp_path_factory, monkeypatch_target=None):
+    """Three laps of an 8 m square at 4 m (60 s), turning on the spot at each corner; per
+    frame the heading network's decoded heading and the map's size."""
+    from slam import ratslam as R
+
+    corners = [(0, 0), (8, 0), (8, 8), (0, 8)] * 3 + [(0, 0)]
+    path = tmp_path_factory.mktemp("square") / "square.tum"
+    write_tum(path, *_polygon_flight(corners, 4.0))
+    ds = simulate(str(path), seed=0, config=SIM)
+    rows = []
+    orig = R.RatSlam.process_frame
+
+    def logged(self, frame, timing=None):
+        out = orig(self, frame, timing)
+        rows.append((self.start_yaw_rad + 2 * math.pi * self.net_yaw.pose_cells()[2] / self.n_theta,
+                     self.em.n_experiences))
+        return out
+
+    mp = pytest.MonkeyPatch()
+    try:
+        mp.setattr(R.RatSlam, "process_frame", logged)
+        if monkeypatch_target is not None:
+            mp.setattr(R.RatSlam, "_inject_links", monkeypatch_target)
+        res = run_ratslam(ds)
+    finally:
+        mp.undo()
+    heading, n_exp = np.array(rows).T
+    err = (heading - ds.yaw_rad + math.pi) % (2 * math.pi) - math.pi
+    lap = [(ds.t_s >= 1.0 + 20.0 * k) & (ds.t_s < 1.0 + 20.0 * (k + 1)) for k in range(3)]
+    made = [int(n_exp[m].max() - n_exp[m].min()) for m in lap]
+    return res, np.degrees(np.abs(err)), made, n_exp
+
+
+@pytest.fixture(scope="module")
+def square_laps(tmp_path_factory):
+    return {"now": _square_laps(tmp_path_factory), "old": _square_laps(tmp_path_factory, _old_heading_target)}
+
+
+def test_views_keep_the_heading_network_through_turns_on_the_spot(square_laps):
+    """A familiar view while the drone turns on the spot injects the heading network at the
+    heading the view was learnt at plus the drone's turn since (the estimate's turn minus
+    the view's offset). Bound: two heading cells (20 deg): the injected pattern is rounded
+    to a cell (5 deg), and the packet trails a turn of up to 45 deg/s by the decode's
+    20-step average and a frame of injection that holds still (0.1 s: 4.5 deg). Ablation:
+    injecting at the network's own heading minus the offset pins the packet while the
+    drone turns (measured: 95 deg off)."""
+    res, err_deg, made, _ = square_laps["now"]
+    _, old_err_deg, old_made, _ = square_laps["old"]
+    print(f"heading network error: max {err_deg.max():.1f} deg (old target {old_err_deg.max():.1f} deg); "
+          f"experiences made per lap {made} (old {old_made}); RMSE {res.metrics['rmse_m']:.3f} m, "
+          f"odometry {res.metrics['odometry_rmse_m']:.3f} m, {res.metrics['views_injected']} injections")
+    assert res.metrics["views_injected"] > 0
+    assert err_deg.max() < 20.0
+    assert old_err_deg.max() > 45.0
+
+
+def test_revisited_laps_reuse_their_experiences(square_laps):
+    """Laps over the same square re-use the experiences of the first: the second and third
+    laps each add under 10 % of the map (issue 10's bound for repeated laps), with no false
+    closure; the SLAM estimate is better than the odometry. Ablation: the heading network
+    lost through the turns (the old target) makes the packet disagree with the first lap's
+    experiences, and the second lap maps the square again."""
+    res, _, made, n_exp = square_laps["now"]
+    _, _, old_made, _ = square_laps["old"]
+    after_first = n_exp[np.searchsorted(res.t_s, 21.0)]
+    assert made[1] < 0.1 * after_first and made[2] < 0.1 * after_first
+    assert res.metrics["false_closures"] == 0 and res.metrics["loop_closures"] > 0
+    assert res.metrics["rmse_m"] < res.metrics["odometry_rmse_m"]
+    assert old_made[1] > 0.3 * after_first
+
+
+def test_experiences_at_minute_counts_the_map_at_each_whole_minute():
+    """metrics.json's experiences_at_minute: experiences made up to 60 s, 120 s, ... after
+    the first frame (an experience made at exactly a minute counts in it)."""
+    from slam.ratslam import experiences_at_minute
+
+    t = 5.0 + np.arange(2000) * 0.1           # 199.9 s from t = 5 s
+    made = {0: 0, 1: 5, 2: 600, 3: 700, 4: 1300, 5: 1999}
+    assert experiences_at_minute(made, t) == [3, 4, 5]
+    assert experiences_at_minute({0: 0}, t[:500]) == []
