@@ -424,12 +424,12 @@ def _old_heading_target(self, key, activity, offset_rad, mid_turn_rad=0.0):
     return inj_xyz, self.net_yaw.injection(key, activity, (0, 0, shift))
 
 
-def _square_laps(tmp_path_factory, monkeypatch_target=None):
-    """Three laps of an 8 m square at 4 m (60 s), turning on the spot at each corner; per
+def _square_laps(tmp_path_factory, monkeypatch_target=None, laps=3):
+    """Laps of an 8 m square at 4 m (20 s each), turning on the spot at each corner; per
     frame the heading network's decoded heading and the map's size."""
     from slam import ratslam as R
 
-    corners = [(0, 0), (8, 0), (8, 8), (0, 8)] * 3 + [(0, 0)]
+    corners = [(0, 0), (8, 0), (8, 8), (0, 8)] * laps + [(0, 0)]
     path = tmp_path_factory.mktemp("square") / "square.tum"
     write_tum(path, *_polygon_flight(corners, 4.0))
     ds = simulate(str(path), seed=0, config=SIM)
@@ -452,14 +452,16 @@ def _square_laps(tmp_path_factory, monkeypatch_target=None):
         mp.undo()
     heading, n_exp = np.array(rows).T
     err = (heading - ds.yaw_rad + math.pi) % (2 * math.pi) - math.pi
-    lap = [(ds.t_s >= 1.0 + 20.0 * k) & (ds.t_s < 1.0 + 20.0 * (k + 1)) for k in range(3)]
+    lap = [(ds.t_s >= 1.0 + 20.0 * k) & (ds.t_s < 1.0 + 20.0 * (k + 1)) for k in range(laps)]
     made = [int(n_exp[m].max() - n_exp[m].min()) for m in lap]
     return res, np.degrees(np.abs(err)), made, n_exp
 
 
 @pytest.fixture(scope="module")
 def square_laps(tmp_path_factory):
-    return {"now": _square_laps(tmp_path_factory), "old": _square_laps(tmp_path_factory, _old_heading_target)}
+    # the ablation shows on the second lap: two laps of it
+    return {"now": _square_laps(tmp_path_factory),
+            "old": _square_laps(tmp_path_factory, _old_heading_target, laps=2)}
 
 
 def test_views_keep_the_heading_network_through_turns_on_the_spot(square_laps):
