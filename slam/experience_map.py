@@ -158,15 +158,12 @@ class ExpUpdate(NamedTuple):
     created : a new experience was made.
     loop_closure : the map moved to an experience it had no link to from the current one.
     score : S of the best existing experience (eq. 28), inf when there was none.
-    revisit : the current experience matched (S < s_max) and was made at least
-        ``min_loop_length_m`` of flight ago: the drone is back at a place it knows.
     """
 
     experience_id: int
     created: bool
     loop_closure: bool
     score: float
-    revisit: bool = False
 
 
 def _view_ids(view_id) -> np.ndarray:
@@ -555,8 +552,7 @@ class ExperienceMap:
         if closure or (self.loop_closures and p.relaxation_loops):
             # without a cycle every link is satisfied by construction: nothing to relax
             self.relax(p.relaxation_loops)
-        revisit = not created and self._path_m - self._path[self._current] >= p.min_loop_length_m
-        return ExpUpdate(self._current, created, closure, best_score, bool(revisit))
+        return ExpUpdate(self._current, created, closure, best_score)
 
     def correct_heading(self, offset_rad: float, gain: float) -> None:
         """Turn the estimate's heading by -gain x offset (a familiar down view measured the

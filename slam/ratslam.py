@@ -79,12 +79,6 @@ class RatSlamParams:
         3 the laps flight (seed 0) lost its heading for good at 380 s: the error passed 3
         degrees in 10 s, the views measured it (-4.4 degrees against -4.0) and the gate
         refused every measurement from then on; 15 degrees by 470 s, 71 false closures.
-    inject_experiences : an experience links to both packets when it is made (eq. 26 with
-        the experience, a view at a place of the map, as the view cell), and a revisit of it
-        (``ExpUpdate.revisit``) injects them. Off by default: on the first 200 s of the laps
-        flight (seed 0) it held the packet behind the drone (a pattern learnt one frame
-        back injected all through the next), 3.8 m off by 125 s against 0.4 m without it,
-        and the map made more experiences (docs/design.md#look-alike-views).
     """
 
     cell_size_m: float = 1.0
@@ -93,14 +87,12 @@ class RatSlamParams:
     inject_max_cells: float = 2.0
     heading_gain: float = 0.3
     max_heading_offset_deg: float = 10.0
-    inject_experiences: bool = False
 
     def __post_init__(self) -> None:
         from hwsim.params import check_bool, check_integer
 
         check_field(self, "cell_size_m", positive=True)
         check_field(self, "inject_familiar_views", check_bool)
-        check_field(self, "inject_experiences", check_bool)
         check_field(self, "inject_min_age_templates", check_integer, minimum=0)
         check_field(self, "heading_gain", nonneg=True)
         check_field(self, "inject_max_cells", positive=True)
@@ -268,10 +260,8 @@ class RatSlam:
         self.em = ExperienceMap(grid, cfg.experience_map, start_xyz_m=start_xyz_m, start_yaw_rad=start_yaw_rad,
                                 heading_axis=3)
         self._last_view: ViewResult | None = None
-        self._link_pose: dict[Any, NDArray[np.float64]] = {}   # P where each view / experience was linked
-        self._link_yaw: dict[Any, float] = {}   # the estimate's heading when each was linked (rad)
-        self._revisit: tuple[int, float] | None = None   # (experience, heading offset) to inject next frame
-        self.experiences_injected = 0
+        self._link_pose: dict[int, NDArray[np.float64]] = {}   # P where each view was linked
+        self._link_yaw: dict[int, float] = {}   # the estimate's heading when each was linked (rad)
         self.split_frames = {"pose_cells_xyz": 0, "pose_cells_yaw": 0}
         self.views_injected = 0
         self.heading_corrections = 0
@@ -326,16 +316,10 @@ class RatSlam:
         Of the templates the view matches (its look-alikes, ``ViewResult.matches``), the one
         linked nearest to the (x', y', z') packet injects, if within ``inject_max_cells`` of
         it: in a repetitive world the best match of eq. (13) is any place a ground period
-        away, the packet says which (docs/design.md#look-alike-views). The (x', y', z')
-        network takes the cells linked to that template; the heading network takes the
-        linked x', y' at its own decoded heading corrected by the bearing shift against that
-        template: a world-aligned down view says how far the heading estimate has drifted,
-        not which way the drone faced when the view was learnt."""
+        away, the packet says which (docs/design.md#look-alike-views). Both networks take
+        the cells linked to that template, the heading network's moved on theta' by the
+        drone's turn since they were learnt (:meth:`_inject_links`)."""
         cfg, view = self.config, self._last_view
-        if self._revisit is not None:
-            e, offset = self._revisit
-            self.experiences_injected += 1
-            return self._inject_links(("experience", e), 1.0, offset, mid_turn_rad)
         if view is None or view.is_new or not cfg.ratslam.inject_familiar_views:
             return None, None
         newest = self.local_view.n_templates - 1
@@ -356,7 +340,7 @@ class RatSlam:
         return self._inject_links(k, float(view.activity[view.template_id]), offset, mid_turn_rad)
 
     def _inject_links(self, key, activity: float, offset_rad: float, mid_turn_rad: float = 0.0) -> tuple[Any, Any]:
-        """The injections of the links learnt under ``key`` (a template or an experience):
+        """The injections of the links learnt for template ``key``:
         the (x', y', z') network's as learnt; the heading network's moved on theta' by the
         drone's turn since the links were learnt: the learnt heading plus the bearing shift
         (down views; a front view faces the way it was learnt, so its heading is the learnt
@@ -456,19 +440,8 @@ class RatSlam:
         widest = lv.match_threshold_ratio * (lv.down_template_threshold if free else lv.new_template_threshold)
         vdist = np.clip(view.match_differences / widest, 0.0, 1.0) if not view.is_new else np.zeros(1)
         upd = self.em.match(pc, view.matches, heading_free=free, heading_offset_rad=offsets, view_distance=vdist)
-        self._revisit = None
         if upd.created:
             self.experience_frame[upd.experience_id] = self.frame_index
-            if self.config.ratslam.inject_experiences:
-                key = ("experience", upd.experience_id)
-                self.net_xyz.learn_view(key)
-                self.net_yaw.learn_view(key)
-                self._link_pose[key] = pc
-                self._link_yaw[key] = float(self.em.current_pose()[1])
-        elif upd.revisit and ("experience", upd.experience_id) in self._link_pose:
-            seen = np.flatnonzero(view.matches == self.em.view_ids[upd.experience_id])
-            e_offset = offsets[int(seen[0])] if seen.size else math.nan
-            self._revisit = (upd.experience_id, 0.0 if math.isnan(e_offset) else e_offset)
         if upd.loop_closure:
             self.closures.append((self.frame_index, upd.experience_id))
         gain = self.config.ratslam.heading_gain
@@ -653,7 +626,6 @@ def run_ratslam(dataset, config: RatSlamConfig | None = None, progress: bool = F
         "view_templates": int(slam.local_view.n_templates),
         "view_camera": "down" if slam.local_view.heading_invariant else "front",
         "views_injected": int(slam.views_injected),
-        "experiences_injected": int(slam.experiences_injected),
         "heading_corrections": int(slam.heading_corrections),
         "frames": int(n),
         "flight_time_s": flight,

@@ -506,3 +506,4 @@ def test_experiences_at_minute_counts_the_map_at_each_whole_minute():
     made = {0: 0, 1: 5, 2: 600, 3: 700, 4: 1300, 5: 1999}
     assert experiences_at_minute(made, t) == [3, 4, 5]
     assert experiences_at_minute({0: 0}, t[:500]) == []
+
