@@ -215,6 +215,8 @@ class ViewResult(NamedTuple):
     match_offsets_rad : down views: the heading offset measured against each of
         ``matches`` (as ``heading_offset_rad`` for the best), NaN where none is measured.
     match_differences : eq. (13)'s difference of each of ``matches``.
+    match_limit : the widest difference a match may have (``match_threshold_ratio`` times
+        the threshold).
     close_matches : how many of ``matches`` (the first) lie within the threshold itself;
         the others within ``match_threshold_ratio`` times it.
     """
@@ -230,6 +232,15 @@ class ViewResult(NamedTuple):
     match_offsets_rad: np.ndarray = np.zeros(0)
     close_matches: int = 0
     match_differences: np.ndarray = np.zeros(0)
+    match_limit: float = math.inf
+
+    def match_view_distances(self) -> np.ndarray:
+        """|V_i - V_j| of eq. (28) for an experience of each of ``matches``: the difference
+        over ``match_limit``, the widest a match may have (0 for the same image, 1 at the
+        edge; docs/design.md#look-alike-views). A new view: 0 for its own template."""
+        if self.is_new:
+            return np.zeros(self.matches.size)
+        return np.clip(self.match_differences / self.match_limit, 0.0, 1.0)
 
 
 def _check_image(image: Any, min_width_px: int) -> np.ndarray:
@@ -550,11 +561,12 @@ class LocalView:
         else:
             k, difference, shift = -1, math.inf, 0
         is_new = not difference <= threshold
+        limit = p.match_threshold_ratio * threshold
         if is_new:
             k, shift = self._append(template, height_m), 0
             matches = np.array([k], dtype=np.int64)
         else:
-            matches = np.flatnonzero(diffs <= p.match_threshold_ratio * threshold)
+            matches = np.flatnonzero(diffs <= limit)
             matches = matches[np.argsort(diffs[matches], kind="stable")]   # the best (lowest index of ties) first
         close = int(np.count_nonzero(diffs[matches] <= threshold)) if not is_new else 1
         act = self._activity[: self._n]
@@ -562,4 +574,5 @@ class LocalView:
         act[k] = p.activity_peak
         return ViewResult(k, is_new, difference, shift, act.copy(), matches=matches,
                           match_offsets_rad=np.full(matches.size, math.nan), close_matches=close,
-                          match_differences=np.zeros(1) if is_new else diffs[matches].astype(np.float64))
+                          match_differences=np.zeros(1) if is_new else diffs[matches].astype(np.float64),
+                          match_limit=limit)

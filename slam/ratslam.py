@@ -323,8 +323,9 @@ class RatSlam:
         if view is None or view.is_new or not cfg.ratslam.inject_familiar_views:
             return None, None
         newest = self.local_view.n_templates - 1
-        ids = [int(j) for j in view.matches[: view.close_matches]
+        pos = [i for i, j in enumerate(view.matches[: view.close_matches])
                if newest - j >= cfg.ratslam.inject_min_age_templates and int(j) in self._link_pose]
+        ids = [int(view.matches[i]) for i in pos]
         if not ids:
             return None, None
         here = self.net_xyz.pose_cells()
@@ -335,7 +336,7 @@ class RatSlam:
         if not dist[best] <= cfg.ratslam.inject_max_cells:
             return None, None
         k = ids[best]
-        offset = self._plausible(float(view.match_offsets_rad[list(view.matches).index(k)])) or 0.0
+        offset = self._plausible(float(view.match_offsets_rad[pos[best]])) or 0.0
         self.views_injected += 1
         return self._inject_links(k, float(view.activity[view.template_id]), offset, mid_turn_rad)
 
@@ -412,12 +413,6 @@ class RatSlam:
         pc = np.concatenate([self.net_xyz.pose_cells(), self.net_yaw.pose_cells()[2:3]])
         return pc
 
-    def _heading_offset(self, view: ViewResult) -> float | None:
-        """The view's heading offset, if it measured one within the plausible range."""
-        if not view.heading_measured:
-            return None
-        return self._plausible(view.heading_offset_rad)
-
     def _plausible(self, offset_rad: float) -> float | None:
         """A measured heading offset within ``max_heading_offset_deg``, else None."""
         if not abs(offset_rad) <= math.radians(self.config.ratslam.max_heading_offset_deg):
@@ -431,14 +426,10 @@ class RatSlam:
             name = "pose_cells_xyz" if not np.all(np.isfinite(pc[:3])) else "pose_cells_yaw"
             raise NetworkSilent(f"{name}: the network decodes no pose at t = {self.t_s:.1f} s")
         free = self.local_view.heading_invariant
-        offset = self._heading_offset(view)
-        if free and not view.is_new:
-            offsets = [math.nan if self._plausible(float(o)) is None else float(o) for o in view.match_offsets_rad]
-        else:
-            offsets = [math.nan] * len(view.matches)
-        lv = self.config.local_view
-        widest = lv.match_threshold_ratio * (lv.down_template_threshold if free else lv.new_template_threshold)
-        vdist = np.clip(view.match_differences / widest, 0.0, 1.0) if not view.is_new else np.zeros(1)
+        # per match its plausible heading offset, NaN where none (a new or front view: all NaN)
+        offsets = [o if self._plausible(o) is not None else math.nan for o in map(float, view.match_offsets_rad)]
+        offset = None if math.isnan(offsets[0]) else offsets[0]   # the best's (matches[0] = template_id)
+        vdist = view.match_view_distances()
         upd = self.em.match(pc, view.matches, heading_free=free, heading_offset_rad=offsets, view_distance=vdist)
         if upd.created:
             self.experience_frame[upd.experience_id] = self.frame_index

@@ -400,12 +400,15 @@ def test_a_view_of_a_repetitive_world_matches_its_look_alikes(ground):
         assert v.template_id == w.template_id and v.is_new == w.is_new
         if v.is_new:
             assert v.matches.tolist() == [v.template_id] and v.close_matches == 1
+            assert v.match_view_distances().tolist() == [0.0]
             continue
         assert v.matches[0] == v.template_id and 1 <= v.close_matches <= v.matches.size
         d = v.match_differences
         assert np.all(np.diff(d) >= 0) and np.all(d[: v.close_matches] <= p.down_template_threshold)
         assert np.all(d <= p.match_threshold_ratio * p.down_template_threshold)
         assert np.all(d[v.close_matches:] > p.down_template_threshold)
+        assert v.match_limit == p.match_threshold_ratio * p.down_template_threshold
+        assert np.array_equal(v.match_view_distances(), np.clip(d / v.match_limit, 0.0, 1.0))
         patch = ring_patch(img, 0.0, 4.0, DOWN_CAMERA, p)
         n = lv.n_templates
         ref = match_ring_patch(patch, lv.templates.reshape(n, p.ring_count, p.bearing_count), p.bearing_shift_range)[0]

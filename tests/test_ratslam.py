@@ -424,7 +424,7 @@ def _old_heading_target(self, key, activity, offset_rad, mid_turn_rad=0.0):
     return inj_xyz, self.net_yaw.injection(key, activity, (0, 0, shift))
 
 
-def _square_laps(tmp_path_factory, monkeypatch_target=None, laps=3):
+def _square_laps(tmp_path_factory, monkeypatch_target=None, laps=3, config=None):
     """Laps of an 8 m square at 4 m (20 s each), turning on the spot at each corner; per
     frame the heading network's decoded heading and the map's size."""
     from slam import ratslam as R
@@ -447,7 +447,7 @@ def _square_laps(tmp_path_factory, monkeypatch_target=None, laps=3):
         mp.setattr(R.RatSlam, "process_frame", logged)
         if monkeypatch_target is not None:
             mp.setattr(R.RatSlam, "_inject_links", monkeypatch_target)
-        res = run_ratslam(ds)
+        res = run_ratslam(ds, config)
     finally:
         mp.undo()
     heading, n_exp = np.array(rows).T
@@ -461,7 +461,9 @@ def _square_laps(tmp_path_factory, monkeypatch_target=None, laps=3):
 def square_laps(tmp_path_factory):
     # the ablation shows on the second lap: two laps of it
     return {"now": _square_laps(tmp_path_factory),
-            "old": _square_laps(tmp_path_factory, _old_heading_target, laps=2)}
+            "old": _square_laps(tmp_path_factory, _old_heading_target, laps=2),
+            "best only": _square_laps(tmp_path_factory,
+                                      config=RatSlamConfig(local_view=LocalViewParams(match_threshold_ratio=1.0)))}
 
 
 def test_views_keep_the_heading_network_through_turns_on_the_spot(square_laps):
@@ -487,14 +489,20 @@ def test_revisited_laps_reuse_their_experiences(square_laps):
     laps each add under 10 % of the map (issue 10's bound for repeated laps), with no false
     closure; the SLAM estimate is better than the odometry. Ablation: the heading network
     lost through the turns (the old target) makes the packet disagree with the first lap's
-    experiences, and the second lap maps the square again."""
+    experiences, and the second lap maps the square again; and with a view's matches only
+    within the new-template threshold the map makes more experiences (measured: 115
+    against 99)."""
     res, _, made, n_exp = square_laps["now"]
     _, _, old_made, _ = square_laps["old"]
+    best_only = square_laps["best only"][0]
     after_first = n_exp[np.searchsorted(res.t_s, 21.0)]
     assert made[1] < 0.1 * after_first and made[2] < 0.1 * after_first
     assert res.metrics["false_closures"] == 0 and res.metrics["loop_closures"] > 0
     assert res.metrics["rmse_m"] < res.metrics["odometry_rmse_m"]
     assert old_made[1] > 0.3 * after_first
+    # matches within the threshold only (match_threshold_ratio = 1): a place seen again is
+    # matched with its experience's template less often, and more experiences are made
+    assert best_only.metrics["experiences"] > res.metrics["experiences"]
 
 
 def test_experiences_at_minute_counts_the_map_at_each_whole_minute():
