@@ -353,7 +353,10 @@ class RatSlam:
         minus the offset: that pins the packet where it is (measured: hovering at a
         corner while turning, the heading network stayed behind by a cell a frame, 90
         degrees in 10 s). ``mid_turn_rad`` is the estimate's turn over half of the frame
-        the injection runs in, so the pattern sits where the packet is mid-frame."""
+        the injection runs in, meant to put the pattern where the packet is mid-frame. Not
+        shown to matter: on the 3-lap square of tests/test_ratslam.py the heading network's
+        largest error was 12.7 degrees with it and 9.1 without (the same experiences, RMSE
+        0.044 m both); kept because reports/slam was flown with it (docs/design.md#look-alike-views)."""
         inj_xyz = self.net_xyz.injection(key, activity)
         if self.local_view.heading_invariant:
             turn = float(self.em.current_pose()[1]) - mid_turn_rad - self._link_yaw[key] - offset_rad
