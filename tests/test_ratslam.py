@@ -424,7 +424,16 @@ def _old_heading_target(self, key, activity, offset_rad, mid_turn_rad=0.0):
     return inj_xyz, self.net_yaw.injection(key, activity, (0, 0, shift))
 
 
-def _square_laps(tmp_path_factory, monkeypatch_target=None, laps=3, config=None):
+def _best_match_injects(orig):
+    """The injection of a view's best template only (ablation of the nearest-linked match)."""
+    def injections(self, mid_turn_rad=0.0):
+        if self._last_view is not None:
+            self._last_view = self._last_view._replace(close_matches=min(1, self._last_view.close_matches))
+        return orig(self, mid_turn_rad)
+    return injections
+
+
+def _square_laps(tmp_path_factory, monkeypatch_target=None, laps=3, config=None, injections=None):
     """Laps of an 8 m square at 4 m (20 s each), turning on the spot at each corner; per
     frame the heading network's decoded heading and the map's size."""
     from slam import ratslam as R
@@ -447,6 +456,8 @@ def _square_laps(tmp_path_factory, monkeypatch_target=None, laps=3, config=None)
         mp.setattr(R.RatSlam, "process_frame", logged)
         if monkeypatch_target is not None:
             mp.setattr(R.RatSlam, "_inject_links", monkeypatch_target)
+        if injections is not None:
+            mp.setattr(R.RatSlam, "_injections", injections(R.RatSlam._injections))
         res = run_ratslam(ds, config)
     finally:
         mp.undo()
@@ -463,7 +474,8 @@ def square_laps(tmp_path_factory):
     return {"now": _square_laps(tmp_path_factory),
             "old": _square_laps(tmp_path_factory, _old_heading_target, laps=2),
             "best only": _square_laps(tmp_path_factory,
-                                      config=RatSlamConfig(local_view=LocalViewParams(match_threshold_ratio=1.0)))}
+                                      config=RatSlamConfig(local_view=LocalViewParams(match_threshold_ratio=1.0))),
+            "best injects": _square_laps(tmp_path_factory, injections=_best_match_injects)}
 
 
 def test_views_keep_the_heading_network_through_turns_on_the_spot(square_laps):
@@ -480,6 +492,9 @@ def test_views_keep_the_heading_network_through_turns_on_the_spot(square_laps):
           f"experiences made per lap {made} (old {old_made}); RMSE {res.metrics['rmse_m']:.3f} m, "
           f"odometry {res.metrics['odometry_rmse_m']:.3f} m, {res.metrics['views_injected']} injections")
     assert res.metrics["views_injected"] > 0
+    # of a view's close matches the one linked nearest the packet injects; the best template
+    # alone is linked out of reach more often (measured: 122 injections against 130)
+    assert square_laps["best injects"][0].metrics["views_injected"] < res.metrics["views_injected"]
     assert err_deg.max() < 20.0
     assert old_err_deg.max() > 45.0
 
