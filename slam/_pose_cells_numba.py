@@ -7,7 +7,10 @@ frame are coupled through the heading, and a serial loop does not degrade when t
 cores are shared). Each step, as the reference:
 
 1. the router (``slam.pose_cells.router_shift``): phase += rate, a shift of the delivery
-   where the phase passes +-1/2;
+   where the phase passes +-1/2; with ``router_frac`` > 0 the rate is first rounded to the
+   RTL ``event_router``'s word (:func:`hwsim.rtl.rate_words`, saturated as
+   :func:`hwsim.rtl.saturate_rate_words`), after which the float rule is the integer one
+   exactly (phase and rate are multiples of 2^-frac below 1 in size: every sum is exact);
 2. the crossbar read of the (shifted) spikes with hwsim's compiled read
    (:func:`hwsim.kernels.crossbar_read`), which ticks the tile counters (eqs. 16, 18, 19);
 3. gain control and global inhibition (eqs. 20-21), view injection (eq. 26), rectification;
@@ -54,6 +57,7 @@ class NetworkArrays(NamedTuple):
     energy: np.ndarray         # (6,) in: totals (source, memristor, reset); out: + the last step's
     kernel: np.ndarray         # (2r+1,)*3 G+ - G- per offset when every row holds the same (else empty)
     box: np.ndarray            # (n,) scratch of the dense read, zero
+    router_sat: np.ndarray     # (1,) int64: steps whose rate the fixed-point router saturated
 
 
 class FrameControl(NamedTuple):
@@ -75,6 +79,7 @@ class FrameControl(NamedTuple):
     stamp0: int                # crossbar read stamp before the frame
     step0: int                 # the population's steps before the frame (for its clock)
     method: int                # 0 incremental, 1 exact, 2 euler
+    router_frac: int           # 0: float64 router; > 0: the RTL router's fractional bits
 
 
 @nb.njit(**_OPTS)
@@ -178,6 +183,18 @@ def run_frame(n_steps, net, ctl, xb, st, cst):
         rate[0] = (c * ctl.v_fwd - s * ctl.v_left) * ctl.cells_per_m / ctl.cells_per_shift
         rate[1] = (s * ctl.v_fwd + c * ctl.v_left) * ctl.cells_per_m / ctl.cells_per_shift
         rate[2] = ctl.axis2_rate / ctl.cells_per_shift
+        if ctl.router_frac > 0:  # the RTL router's rate word (hwsim.rtl.rate_words, saturate_rate_words)
+            scale = 2.0 ** ctl.router_frac
+            lim = 2.0 ** (ctl.router_frac - 1) - 1.0
+            saturated = False
+            for ax in range(3):
+                w = np.rint(rate[ax] * scale)
+                if w > lim or w < -lim:
+                    w = lim if w > 0 else -lim
+                    saturated = True
+                rate[ax] = w / scale
+            if saturated:
+                net.router_sat[0] += 1
         # 1. the router (slam.pose_cells.router_shift)
         any_shift = False
         for ax in range(3):

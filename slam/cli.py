@@ -75,10 +75,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from hwsim.fmu import population_factory
 
     from .preflight import check_run
-    from .ratslam import run_ratslam, simulation_config_for, write_run
+    from .ratslam import run_ratslam, simulation_config_for, with_router, write_run
     from .simulation import simulate
 
     config, ds = check_run(args)   # a --dataset folder is read (and verified) here
+    if args.router:
+        config = with_router(config, args.router)
     population = population_factory(args.backend)   # an FMU that cannot be built fails before the flight
     out = Path(args.out)
     progress = not args.no_progress
@@ -110,6 +112,10 @@ def _add_run(subparsers) -> None:
     p.add_argument("--backend", choices=("behavioural", "fmu"), default="behavioural",
                    help="the pose cells' neurons: behavioural (MLIFPopulation, default) or fmu (the MLIF "
                         "tile FMUs through fmpy, built with CMake and the C compiler)")
+    p.add_argument("--router", choices=("float", "rtl"),
+                   help="the path-integration router and event counters of both networks: float (float64, "
+                        "default) or rtl (the event_router's fixed-point words and the event_counter "
+                        "registers, hwsim.rtl; overrides [pose_cells_*] router)")
     p.add_argument("--force", action="store_true", help="replace an existing output folder (one memslam wrote)")
     p.add_argument("--no-plot", action="store_true", help="skip trajectory.png")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")

@@ -53,6 +53,7 @@ from hwsim.crossbar import Crossbar, CrossbarConfig, gaussian_kernel_3d, wraparo
 from hwsim.errors import ParameterError
 from hwsim.neuron import StepEnergy
 from hwsim.params import check_field
+from hwsim.rtl import EventCounterModel, RouterModel
 
 from .geometry import circular_centroid
 
@@ -93,6 +94,12 @@ class PoseCellParams:
     method : MLIF integrator ("incremental", "exact" or "euler", :mod:`hwsim.neuron`).
     kernel : "fused" runs a frame's steps in one compiled call (:mod:`slam._pose_cells_numba`);
         "reference" steps in Python with :meth:`PoseCellNetwork.step`; the same spikes (tested).
+    router : "float" holds the router's rate and phase in float64; "rtl" in the words of the
+        RTL ``event_router`` (:class:`hwsim.rtl.RouterModel`, RATE_W = 26 bits, FRAC = 24
+        fractional: rates rounded to 2^-24 cells per step and saturated below 1/2), as the
+        chip would (docs/design.md#rtl-router-in-the-loop).
+    router_frac_bits : the RTL router's FRAC (its words are FRAC + 2 bits wide); at most 48,
+        so that the fused kernel's float arithmetic on the words stays exact.
     """
 
     shape: tuple[int, int, int] = (24, 24, 24)
@@ -113,6 +120,8 @@ class PoseCellParams:
     split_radius_cells: float = 4.0
     method: str = "incremental"
     kernel: str = "fused"
+    router: str = "float"
+    router_frac_bits: int = 24
 
     def __post_init__(self) -> None:
         try:
@@ -143,6 +152,9 @@ class PoseCellParams:
             raise ParameterError(f"PoseCellParams.method: 'incremental', 'exact' or 'euler', got {self.method!r}")
         if self.kernel not in ("fused", "reference"):
             raise ParameterError(f"PoseCellParams.kernel: 'fused' or 'reference', got {self.kernel!r}")
+        if self.router not in ("float", "rtl"):
+            raise ParameterError(f"PoseCellParams.router: 'float' or 'rtl', got {self.router!r}")
+        check_field(self, "router_frac_bits", _int_min, minimum=2, maximum=48)
 
 
 def _int_min(value, what: str, minimum: int, maximum: int | None = None) -> int:
@@ -162,6 +174,19 @@ def recurrent_kernel(p: PoseCellParams) -> NDArray[np.float64]:
 def recurrent_weights(p: PoseCellParams):
     """Signed wrap-around weight matrix (in amperes per spike) of eqs. (14)-(19)."""
     return wraparound_weight_matrix(p.shape, recurrent_kernel(p))
+
+
+def _foot_tiles(tiles: NDArray[np.int64], n_bands: int) -> NDArray[np.int64]:
+    """Per column band, the index (into ``tiles``) of its lowest instantiated tile, where the
+    band's neurons sit (hwsim.crossbar.TileCounters). Every band of a pose-cell crossbar
+    has one: each cell excites itself."""
+    foot = np.full(n_bands, -1, dtype=np.int64)
+    for i, (tile_row, band) in enumerate(tiles):
+        if foot[band] < 0 or tile_row > tiles[foot[band], 0]:
+            foot[band] = i
+    if np.any(foot < 0):
+        raise ParameterError("pose-cell crossbar: a column band has no tile")
+    return foot
 
 
 def router_shift(phase: NDArray[np.float64], rate: NDArray[np.float64]) -> NDArray[np.int64]:
@@ -233,6 +258,15 @@ class PoseCellNetwork:
         self.spikes = np.zeros(p.shape, dtype=bool)
         self.frame_counts = np.zeros(p.shape, dtype=np.int32)
         self.phase = np.zeros(3)               # the router: the remainder under one cell
+        # the RTL router's model when p.router == "rtl": its phase words are self.phase x 2^FRAC
+        self.router = (RouterModel(p.shape, rate_w=p.router_frac_bits + 2, frac=p.router_frac_bits)
+                       if p.router == "rtl" else None)
+        self.router_saturated_steps = 0        # steps whose rate the RTL router saturated
+        # and the RTL event_counter's registers, ticked per frame (end_frame)
+        self.rtl_counters = EventCounterModel(n_tiles=self.crossbar.n_tiles) if p.router == "rtl" else None
+        self._rtl_seen = (np.zeros(self.crossbar.n_tiles, dtype=np.int64),
+                          np.zeros(self.crossbar.n_tile_cols, dtype=np.int64))
+        self._foot_tile = _foot_tiles(self.crossbar.tiles, self.crossbar.n_tile_cols)
         self.decoded = np.full(3, np.nan)      # the last step's decoded pose (cells)
         self._recent = np.full((p.decode_steps, 3), np.nan)   # decoded poses of the last steps
         self._recent_n = 0
@@ -344,11 +378,20 @@ class PoseCellNetwork:
         p = self.params
         rows = np.flatnonzero(self.spikes)
         # 1. path integration: the router shifts this step's delivery (eqs. 22-25)
-        shift = router_shift(self.phase, np.asarray(rate_cells, dtype=np.float64) / p.cells_per_shift)
-        if shift.any() and rows.size:
-            coords = np.array(np.unravel_index(rows, p.shape))
-            coords = (coords + shift[:, None]) % self._n_i[:, None]
-            rows = np.ravel_multi_index(tuple(coords), p.shape)
+        rate = np.asarray(rate_cells, dtype=np.float64) / p.cells_per_shift
+        if self.router is not None:  # the RTL router's words (hwsim.rtl.RouterModel)
+            self.router.phase_word = np.rint(np.ldexp(self.phase, self.router.frac)).astype(np.int64)
+            self.router_saturated_steps += int(self.router.set_rates(rate))
+            shift = self.router.step()
+            self.phase[:] = self.router.phase_cells
+            if rows.size:
+                rows = self.router.route_rows(rows, shift)
+        else:
+            shift = router_shift(self.phase, rate)
+            if shift.any() and rows.size:
+                coords = np.array(np.unravel_index(rows, p.shape))
+                coords = (coords + shift[:, None]) % self._n_i[:, None]
+                rows = np.ravel_multi_index(tuple(coords), p.shape)
         self.shift_events += int(np.abs(shift).sum())
         # 2. eqs. (16), (18), (19): the crossbar read of the (shifted) spikes
         current = self.crossbar.read_conductance(rows) * self._amps_per_siemens
@@ -433,17 +476,20 @@ class PoseCellNetwork:
         e = pop.energy_total
         energy = np.array([e.source_j, e.memristor_j, e.reset_j, 0.0, 0.0, 0.0])
         decoded = np.empty((n_steps, 3))
+        sat = np.zeros(1, dtype=np.int64)
         net = NetworkArrays(self._n_i, spikes, self.phase, self.decoded, self._cos_tab, self._sin_tab,
                             self.frame_counts.reshape(-1), decoded, inj_cells, inj_current, headings, energy,
-                            self._dense_kernel, self._box)
+                            self._dense_kernel, self._box, sat)
         ctl = FrameControl(v_fwd, v_left, cells_per_m, axis2_rate, float(p.cells_per_shift), own, heading_offset_rad, float(self.gain), float(p.gain_tau_s), float(p.target_spikes),
                            float(p.bias_a), float(p.global_inh_a_per_spike), float(self._amps_per_siemens),
-                           xb.advance_reads(n_steps), int(pop.steps), {"incremental": 0, "exact": 1, "euler": 2}[p.method])
+                           xb.advance_reads(n_steps), int(pop.steps), {"incremental": 0, "exact": 1, "euler": 2}[p.method],
+                           self.router.frac if self.router is not None else 0)
         gain, shifts, n_spikes, silent, m_min = run_frame(n_steps, net, ctl, xb.read_arrays(), pop.state(),
                                                           pop.constants)
         if p.method == "euler":
             pop.check_euler_stable(m_min)
         self.gain = float(gain)
+        self.router_saturated_steps += int(sat[0])
         self.shift_events += int(shifts)
         self.spike_total += int(n_spikes)
         self.silent_steps += int(silent)
@@ -463,9 +509,23 @@ class PoseCellNetwork:
         """Close the frame: tick the crossbar's output-spike counters and say what the
         network did (its decoded pose, spikes, silent steps, whether the packet split)."""
         self.crossbar.count_output_spikes(self.frame_counts)
+        if self.rtl_counters is not None:
+            self._tick_rtl_counters()
         counts = self.frame_counts
         n = int(counts.sum())
         return FrameActivity(self.pose_cells(), n, self._frame_silent, n > 0 and self._split(counts))
+
+    def _tick_rtl_counters(self) -> None:
+        """The frame's counts into the RTL event_counter (hwsim.rtl.EventCounterModel.add):
+        per tile its row activations, and the spikes of a column band at the band's foot
+        tile, where its neurons sit. No event is dropped: a tile's aer_encoder needs N
+        cycles per step for its N neurons, and a 1 ms step is 1e5 cycles at 100 MHz
+        (rtl_models/README.md), so ``dropped`` stays 0."""
+        c = self.crossbar.counters()
+        rows, bands = c.row_activations - self._rtl_seen[0], c.output_spikes - self._rtl_seen[1]
+        spikes = np.bincount(self._foot_tile, weights=bands, minlength=self.crossbar.n_tiles).astype(np.int64)
+        self.rtl_counters.add(row_activations=rows, spikes=spikes)
+        self._rtl_seen = (c.row_activations, c.output_spikes)
 
     def _split(self, counts: NDArray) -> bool:
         """More than a quarter of the frame's spikes farther than split_radius_cells (on the

@@ -537,6 +537,34 @@ def closure_check(closures: list[tuple[int, int]], experience_frame: dict[int, i
             "false_closures": int(np.count_nonzero(d > FALSE_CLOSURE_M))}
 
 
+def rtl_counter_readings(net: PoseCellNetwork) -> dict[str, Any]:
+    """A network's RTL event_counter registers (router = "rtl"), read tile by tile through
+    the register map ({tile, kind}, hwsim.rtl.EventCounterModel.read) and summed, with the
+    router's saturated steps and whether a counter reached its top."""
+    model = net.rtl_counters
+    reg = np.array([[model.read(tile, kind) for kind in range(3)] for tile in range(model.n_tiles)], dtype=np.int64)
+    out = {kind: int(reg[:, k].sum()) for k, kind in enumerate(model.KINDS)}
+    out.update(counter_bits=model.cnt_w, saturated=bool(np.any(reg >= model.max_count)),
+               router_saturated_steps=int(net.router_saturated_steps))
+    return out
+
+
+def _network_counters(net: PoseCellNetwork):
+    """The energy ledger's counts of a network; with the RTL periphery (router = "rtl") its
+    row activations and output spikes are what the event_counter registers read."""
+    counters = network_counters(net.crossbar, net.pop)
+    if net.rtl_counters is None:
+        return counters
+    reg = rtl_counter_readings(net)
+    return replace(counters, row_activations=reg["row_activations"], output_spikes=reg["spikes"])
+
+
+def with_router(config: RatSlamConfig, router: str) -> RatSlamConfig:
+    """``config`` with both networks' router set (``slam run --router``)."""
+    return replace(config, pose_cells_xyz=replace(config.pose_cells_xyz, router=router),
+                   pose_cells_yaw=replace(config.pose_cells_yaw, router=router))
+
+
 def run_ratslam(dataset, config: RatSlamConfig | None = None, progress: bool = False,
                 overlap: bool = True, population=None) -> RunResult:
     """Run the loop over a dataset; returns the estimate, the odometry reference and the counters.
@@ -608,8 +636,7 @@ def run_ratslam(dataset, config: RatSlamConfig | None = None, progress: bool = F
     pops = (slam.net_xyz.pop, slam.net_yaw.pop)
     duration = max(pops[0].steps * slam.dt_s, slam.dt_s)
     counters = RunCounters(duration_s=duration, networks={
-        "pose_cells_xyz": network_counters(slam.net_xyz.crossbar, slam.net_xyz.pop),
-        "pose_cells_yaw": network_counters(slam.net_yaw.crossbar, slam.net_yaw.pop)})
+        "pose_cells_xyz": _network_counters(slam.net_xyz), "pose_cells_yaw": _network_counters(slam.net_yaw)})
     metrics = {
         "trajectory": dataset.name,
         "rmse_m": rmse_m(gt_xyz, est_xyz),
@@ -631,6 +658,7 @@ def run_ratslam(dataset, config: RatSlamConfig | None = None, progress: bool = F
                          "pose_cells_yaw": int(slam.net_yaw.silent_steps)},
         "split_frames": dict(slam.split_frames),
         "neuron_reset": cfg.neuron.reset,
+        "router": {"pose_cells_xyz": cfg.pose_cells_xyz.router, "pose_cells_yaw": cfg.pose_cells_yaw.router},
         "memristor_drift": {"pose_cells_xyz": network_drift(slam.net_xyz),
                             "pose_cells_yaw": network_drift(slam.net_yaw)},
     }
@@ -638,6 +666,11 @@ def run_ratslam(dataset, config: RatSlamConfig | None = None, progress: bool = F
     metrics["per_frame_work"] = {name: {"mean": float(v.mean()) if v.size else 0.0, "max": int(v.max(initial=0))}
                                  for name, v in work.items()}
     work["frame_wall_s"] = frame_wall
+    rtl = {name: rtl_counter_readings(net) for name, net in (("pose_cells_xyz", slam.net_xyz),
+                                                               ("pose_cells_yaw", slam.net_yaw))
+           if net.rtl_counters is not None}
+    if rtl:
+        metrics["rtl_event_counters"] = rtl
     metrics.update(closure_check(slam.closures, slam.experience_frame, gt_xyz))
     metrics["experiences_at_minute"] = experiences_at_minute(slam.experience_frame, t)
     metrics["packet_rate_minutes"] = packet_rate_minutes(slam.drift)

@@ -220,14 +220,15 @@ def test_circular_centroid_wraps():
 @pytest.mark.parametrize("kwargs", [dict(shape=(4, 24, 24)), dict(exc_current_a=0.0), dict(bias_a=-1e-6),
                                     dict(method="rk4"), dict(shape=(24, 24)), dict(kernel="gpu"),
                                     dict(cells_per_shift=0.0), dict(decode_steps=0), dict(link_threshold=1.0),
-                                    dict(shape=(24.5, 24, 24))])
+                                    dict(shape=(24.5, 24, 24)), dict(router="verilog"),
+                                    dict(router_frac_bits=1), dict(router_frac_bits=49)])
 def test_bad_parameters(kwargs):
     with pytest.raises(ParameterError):
         PoseCellParams(**kwargs)
 
 
-def _fused_and_reference(shape, crossbar=None, neuron=ALT):
-    nets = [PoseCellNetwork(PoseCellParams(shape=shape, kernel=k), neuron=neuron, crossbar=crossbar)
+def _fused_and_reference(shape, crossbar=None, neuron=ALT, router="float"):
+    nets = [PoseCellNetwork(PoseCellParams(shape=shape, kernel=k, router=router), neuron=neuron, crossbar=crossbar)
             for k in ("reference", "fused")]
     for net in nets:
         net.inject_packet((4, 5, 6), 2.0)
@@ -243,6 +244,7 @@ def _assert_same_state(ref: PoseCellNetwork, fused: PoseCellNetwork):
     assert np.array_equal(ref.phase, fused.phase)
     np.testing.assert_array_equal(ref.pose_cells(), fused.pose_cells())
     assert ref.gain == fused.gain and ref.shift_events == fused.shift_events
+    assert ref.router_saturated_steps == fused.router_saturated_steps
     assert ref.spike_total == fused.spike_total and ref.steps == fused.steps
     assert ref.pop.spike_total == fused.pop.spike_total and ref.pop.toggles == fused.pop.toggles
     ca, cb = ref.crossbar.counters(), fused.crossbar.counters()
@@ -258,12 +260,14 @@ def _assert_same_state(ref: PoseCellNetwork, fused: PoseCellNetwork):
         assert a.reset_j == pytest.approx(b.reset_j, rel=1e-11)
 
 
-@pytest.mark.parametrize("crossbar", [None, CrossbarConfig(sigma=0.05, seed=3)])
-def test_fused_kernel_equals_the_reference_steps(crossbar):
+@pytest.mark.parametrize("crossbar,router", [(None, "float"), (CrossbarConfig(sigma=0.05, seed=3), "float"),
+                                             (None, "rtl")])
+def test_fused_kernel_equals_the_reference_steps(crossbar, router):
     """The compiled frame loop (slam._pose_cells_numba) against PoseCellNetwork.step: the
     heading network steering itself, a turn, a learnt view seen again, a clock tick; with
-    an ideal crossbar (the dense read) and a varied one (the stored-cell read)."""
-    ref, fused = _fused_and_reference((16, 16, 24), crossbar)
+    an ideal crossbar (the dense read) and a varied one (the stored-cell read), and with
+    the RTL router's words (the reference steps hwsim.rtl.RouterModel itself)."""
+    ref, fused = _fused_and_reference((16, 16, 24), crossbar, router=router)
     rng = np.random.default_rng(3)
     headings = []
     for frame in range(24):
@@ -301,6 +305,67 @@ def test_fused_kernel_equals_the_reference_with_given_headings(method):
             net.end_frame()
         _assert_same_state(*nets)
     assert nets[0].shift_events >= 3   # 1 s at 2.7 m/s: about 2.7 + 1 cells
+
+
+def test_rtl_router_is_the_float_rule_on_rate_words():
+    """router = "rtl": the network's phase after every frame is the float rule run on the
+    rates rounded to the event_router's words (hwsim.rtl.float_router_shifts of
+    words_to_rates(rate_words(r))), and within n_steps x 2^-25 cells (half an LSB of
+    rounding per step) of the float router's; rates beyond 1/2 cell per step saturate in the
+    RTL router only. The ablation: the float router's phase is not on the 2^-24 grid."""
+    from hwsim import rtl
+
+    nets = {r: PoseCellNetwork(PoseCellParams(shape=(12, 12, 12), router=r), neuron=ALT) for r in ("float", "rtl")}
+    for net in nets.values():
+        net.inject_packet((4, 5, 6), 2.0)
+    rate = np.array([0.0123456789, -0.00731, 0.2e-3 / 3])
+    n = 0
+    for _ in range(5):
+        for net in nets.values():
+            net.start_frame()
+            net.run_steps(100, (1.0, 0.0), rate[0], rate[2], heading_rad=np.zeros(100))  # rate = (k v, 0, axis2)
+            net.end_frame()
+        n += 100
+        q = rtl.words_to_rates(rtl.rate_words([rate[0], 0.0, rate[2]]))
+        _, expect = rtl.float_router_shifts(q, n)
+        assert np.array_equal(nets["rtl"].phase, expect)
+        d = np.abs(nets["rtl"].phase - nets["float"].phase)
+        assert np.all(np.minimum(d, 1 - d) <= n * 2.0**-25)
+    words = np.ldexp(nets["rtl"].phase, rtl.FRAC)
+    assert np.array_equal(words, np.rint(words))
+    assert not np.array_equal(np.ldexp(nets["float"].phase, rtl.FRAC), np.rint(np.ldexp(nets["float"].phase, rtl.FRAC)))
+    for r, net in nets.items():
+        net.start_frame()
+        net.run_steps(10, (1.0, 0.0), 0.7, 0.0, heading_rad=np.zeros(10))
+        net.end_frame()
+        assert net.router_saturated_steps == (10 if r == "rtl" else 0)
+
+
+def test_rtl_event_counters_hold_the_ledgers_counts():
+    """router = "rtl": after every frame the event_counter registers hold the crossbar's row
+    activations per tile and each column band's spikes at its foot tile; a float network
+    has no registers."""
+    cfg = CrossbarConfig(tile_rows=256, tile_cols=256)   # 1,728 cells: a 7 x 7 grid of tiles
+    net = PoseCellNetwork(PoseCellParams(shape=(12, 12, 12), router="rtl"), neuron=ALT, crossbar=cfg)
+    assert PoseCellNetwork(PoseCellParams(shape=(12, 12, 12)), neuron=ALT, crossbar=cfg).rtl_counters is None
+    net.inject_packet((4, 5, 6), 2.0)
+    xb = net.crossbar
+    assert xb.n_tiles > 1 and xb.n_tile_cols > 1
+    for _ in range(3):
+        net.start_frame()
+        net.run_steps(100, (3.0, 1.0), 1e-3, 1e-3, heading_rad=np.full(100, 0.3))
+        net.end_frame()
+        c = xb.counters()
+        reg = net.rtl_counters.counts
+        np.testing.assert_array_equal(reg[:, 0], c.row_activations)
+        band_spikes = np.bincount(xb.tiles[:, 1], weights=reg[:, 1], minlength=xb.n_tile_cols)
+        np.testing.assert_array_equal(band_spikes, c.output_spikes)
+        assert np.all(reg[:, 2] == 0)
+        # each band's spikes sit on one tile, the band's lowest
+        for band in range(xb.n_tile_cols):
+            held = np.flatnonzero((xb.tiles[:, 1] == band) & (reg[:, 1] > 0))
+            assert held.size <= 1 and (held.size == 0 or xb.tiles[held[0], 0] == xb.tiles[xb.tiles[:, 1] == band, 0].max())
+    assert c.output_spikes.sum() > 0
 
 
 def test_run_steps_refuses_wrong_heading_count():

@@ -302,9 +302,13 @@ def test_bad_input_is_one_line(tmp_path, make_args, word):
     assert not (tmp_path / "o").exists()
 
 
-@pytest.mark.parametrize("camera_toml, expected", [(None, "down"), ('[local_view]\ncamera = "front"\n', "front")])
-def test_slam_run_flies_with_the_camera_its_views_need(short_flight, tmp_path, camera_toml, expected):
+@pytest.mark.parametrize("camera_toml, expected, router", [(None, "down", None),
+                                                         ('[local_view]\ncamera = "front"\n', "front", None),
+                                                         (None, "down", "rtl")])
+def test_slam_run_flies_with_the_camera_its_views_need(short_flight, tmp_path, camera_toml, expected, router):
     args = ["run", "--trajectory", str(short_flight), "--out", str(tmp_path / "o"), "--no-progress", "--no-plot"]
+    if router is not None:
+        args += ["--router", router]
     if camera_toml is not None:
         (tmp_path / "front.toml").write_text(camera_toml)
         args += ["--config", str(tmp_path / "front.toml")]
@@ -312,6 +316,8 @@ def test_slam_run_flies_with_the_camera_its_views_need(short_flight, tmp_path, c
     assert proc.returncode == 0, proc.stderr
     metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert metrics["view_camera"] == expected
+    assert metrics["router"] == {"pose_cells_xyz": router or "float", "pose_cells_yaw": router or "float"}
+    assert ("rtl_event_counters" in metrics) == (router == "rtl")
 
 
 def test_a_silenced_network_ends_slam_run_with_one_line(short_flight, tmp_path):
@@ -322,6 +328,43 @@ def test_a_silenced_network_ends_slam_run_with_one_line(short_flight, tmp_path):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("slam: error: pose_cells_xyz: "), proc.stderr
     assert not (tmp_path / "o").exists()
+
+
+def _with_frac(config, frac):
+    from dataclasses import replace
+
+    return replace(config, pose_cells_xyz=replace(config.pose_cells_xyz, router_frac_bits=frac),
+                   pose_cells_yaw=replace(config.pose_cells_yaw, router_frac_bits=frac))
+
+
+def test_rtl_periphery_gives_the_float_run(short_run):
+    """router = "rtl" (the event_router's 26-bit words and the event_counter registers)
+    against the float64 router on the 6 s flight: the same spikes frame by frame, the same
+    counters and estimate. Why equal: the two phases differ by at most 2^-25 cells per
+    step (half an LSB of rate rounding, tests/test_pose_cells.py), 6,000 steps make
+    1.8e-4 cells, and no shift of this flight falls that close to the +-1/2 boundary (on
+    T1 the first such step comes at 17.0 s: docs/design.md#rtl-router-in-the-loop). The
+    energy ledger's counts are the registers' readings. Ablation: an 8-bit fraction
+    (LSB 1/256 cell per step, 3.9 m/s at 1 ms steps) rounds the commanded rates to 0:
+    other spikes."""
+    from slam.ratslam import with_router
+
+    ds, flt, _ = short_run
+    rtl = run_ratslam(ds, with_router(RatSlamConfig(), "rtl"))
+    assert rtl.metrics["router"] == {"pose_cells_xyz": "rtl", "pose_cells_yaw": "rtl"}
+    for name in ("pose_cells_xyz_spikes_per_step", "pose_cells_yaw_spikes_per_step"):
+        np.testing.assert_array_equal(np.asarray(rtl.drift[name]), np.asarray(flt.drift[name]))
+    assert rtl.metrics["spikes"] == flt.metrics["spikes"]
+    assert rtl.counters.to_dict() == flt.counters.to_dict()
+    np.testing.assert_array_equal(rtl.estimate_xyz_m, flt.estimate_xyz_m)
+    for name, reg in rtl.metrics["rtl_event_counters"].items():
+        c = rtl.counters.networks[name]
+        assert (reg["row_activations"], reg["spikes"], reg["dropped"]) == (c.row_activations, c.output_spikes, 0)
+        assert reg["spikes"] > 0 and not reg["saturated"] and reg["router_saturated_steps"] == 0
+    coarse = run_ratslam(ds, _with_frac(with_router(RatSlamConfig(), "rtl"), 8))
+    frames = np.asarray(coarse.drift["pose_cells_xyz_spikes_per_step"]) != np.asarray(
+        flt.drift["pose_cells_xyz_spikes_per_step"])
+    assert np.count_nonzero(frames) > len(frames) // 4   # measured: 47 of 61
 
 
 def test_overlapped_networks_give_the_same_run(short_flight):
