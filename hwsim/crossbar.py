@@ -215,6 +215,11 @@ class CrossbarConfig:
     stuck_on_rate, stuck_off_rate : probability that a device is stuck at G_max / G_min.
     seed : seed of the variability and fault draws.
     w_scale : weight mapped to G_max - G_min; 0 means max |W|.
+    read_flux_v_s : flux each read adds to every device of a driven row (V_read x t_pulse,
+        V s; 0: reads leave the devices as programmed). The HP device has no threshold, so
+        reads lower M along eq. (11) and the weights drift during a flight
+        (:meth:`Crossbar.apply_read_disturb`, docs/design.md#read-disturb-in-the-loop).
+        The memristive-paper profile's read is 0.1 V x 1 ms = 1e-4 V s.
     """
 
     tile_rows: int = 64
@@ -225,6 +230,7 @@ class CrossbarConfig:
     stuck_off_rate: float = 0.0
     seed: int = 0
     w_scale: float = 0.0
+    read_flux_v_s: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("tile_rows", "tile_cols", "levels", "seed"):
@@ -238,13 +244,16 @@ class CrossbarConfig:
             raise ParameterError(f"CrossbarConfig.levels: need 0 (analog) or 2..2^32, got {self.levels}")
         if self.seed < 0:
             raise ParameterError(f"CrossbarConfig.seed: must be >= 0, got {self.seed}")
-        for name in ("sigma", "stuck_on_rate", "stuck_off_rate", "w_scale"):
+        for name in ("sigma", "stuck_on_rate", "stuck_off_rate", "w_scale", "read_flux_v_s"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise ParameterError(f"CrossbarConfig.{name}: must be a finite number >= 0, got {v!r}")
         if self.sigma > MAX_SIGMA:
             raise ParameterError(f"CrossbarConfig.sigma: a lognormal spread of at most {MAX_SIGMA:g} (a factor "
                                  f"e^{MAX_SIGMA:g} per standard deviation), got {self.sigma!r}")
+        if self.read_flux_v_s > 1.0:
+            raise ParameterError(f"CrossbarConfig.read_flux_v_s: at most 1 V s per read (1 V for 1 s), got "
+                                 f"{self.read_flux_v_s!r}")
         if self.w_scale > 1e30:
             raise ParameterError(f"CrossbarConfig.w_scale: must be <= 1e30, got {self.w_scale!r}")
         if self.stuck_on_rate + self.stuck_off_rate > 1:
@@ -252,8 +261,14 @@ class CrossbarConfig:
 
     @property
     def ideal(self) -> bool:
-        """No variability and no faults (quantisation may still apply)."""
-        return self.sigma == 0 and self.stuck_on_rate == 0 and self.stuck_off_rate == 0
+        """No variability, no faults and no read disturb (quantisation may still apply)."""
+        return not self.varied and self.read_flux_v_s == 0
+
+    @property
+    def varied(self) -> bool:
+        """Devices drawn per device (variability or faults): every cell of a driven segment
+        is then stored, the empty ones too, whose G_min pairs no longer cancel."""
+        return self.sigma != 0 or self.stuck_on_rate != 0 or self.stuck_off_rate != 0
 
 
 @dataclass(frozen=True)
@@ -337,6 +352,16 @@ def _as_csr(weights: Any) -> sp.csr_matrix:
     return w
 
 
+def _ranges(starts: NDArray[np.int64], stops: NDArray[np.int64]) -> NDArray[np.int64]:
+    """The concatenation of arange(start, stop) over the pairs (starts, stops)."""
+    lens = stops - starts
+    if lens.sum() == 0:
+        return np.zeros(0, dtype=np.int64)
+    offsets = np.zeros(lens.size, dtype=np.int64)
+    np.cumsum(lens[:-1], out=offsets[1:])
+    return np.repeat(starts - offsets, lens) + np.arange(int(lens.sum()), dtype=np.int64)
+
+
 def _quantise(g_s: NDArray, g_min_s: float, g_max_s: float, levels: int) -> NDArray:
     """Round to the nearest of L equally spaced conductance levels in [G_min, G_max]."""
     steps = levels - 1
@@ -404,7 +429,7 @@ class Crossbar:
         self._pair_nnz = pair_nnz
         pair_ncols = self.tile_ncols[pair_tile]
 
-        if cfg.ideal:
+        if not cfg.varied:
             indptr, indices, w_cell = w.indptr.astype(np.int64), w.indices.astype(np.int64), w.data
             seg_start, seg_len = pair_first, pair_nnz
         else:
@@ -431,7 +456,7 @@ class Crossbar:
             gm = _quantise(gm, self.g_min_s, self.g_max_s, cfg.levels)
         self.fault_p = np.zeros(gp.size, dtype=np.int8)
         self.fault_m = np.zeros(gm.size, dtype=np.int8)
-        if not cfg.ideal:
+        if cfg.varied:
             rng = np.random.default_rng(cfg.seed)
             if cfg.sigma > 0:  # median-preserving lognormal, bounded by the device's range
                 gp = np.clip(gp * np.exp(cfg.sigma * rng.standard_normal(gp.size)), self.g_min_s, self.g_max_s)
@@ -451,6 +476,7 @@ class Crossbar:
         self._pair_g_s = seg_g + (pair_ncols - seg_len) * 2.0 * self.g_min_s
         self._pair_ncols = pair_ncols
         self.wraparound_gdiff_s = None
+        self._init_read_disturb(seg_len)
         self.reset_counters()
         return self
 
@@ -472,7 +498,7 @@ class Crossbar:
         mem = memristor if memristor is not None else MemristorParams()
         shape, k = _check_wraparound(grid_shape, kernel)
         flat = k.ravel()
-        if not cfg.ideal or not np.any(flat):
+        if cfg.varied or not np.any(flat):
             return cls.from_weights(wraparound_weight_matrix(shape, k), cfg, mem)
         cols, offs, per_row = wraparound_structure(shape, k)
         self = object.__new__(cls)
@@ -527,7 +553,9 @@ class Crossbar:
         seg_g = np.add.reduceat((gp_k + gm_k)[offs], pair_first)
         self._pair_g_s = seg_g + (pair_ncols - pair_nnz) * 2.0 * self.g_min_s
         self._pair_ncols = pair_ncols
-        self.wraparound_gdiff_s = np.where(flat != 0, gdiff_k, 0.0).reshape(k.shape)
+        # rows hold the same G+ - G- per offset until reads disturb them
+        self.wraparound_gdiff_s = np.where(flat != 0, gdiff_k, 0.0).reshape(k.shape) if cfg.ideal else None
+        self._init_read_disturb(pair_nnz)
         self.reset_counters()
         return self
 
@@ -593,13 +621,62 @@ class Crossbar:
         crossbar_read(rows, self.read_arrays(), out, self._stamp)
         return out
 
+    # --- read disturb ----------------------------------------------------------------------
+    def _init_read_disturb(self, seg_len: NDArray[np.int64]) -> None:
+        """Reads per row (ticked by every read) and, when reads disturb the devices, the
+        programmed M^2 of each stored device (what eq. 11 starts from)."""
+        self.row_reads = np.zeros(self.n_in, dtype=np.int64)
+        self._row_reads_applied = np.zeros(self.n_in, dtype=np.int64)
+        self._seg_len = np.asarray(seg_len, dtype=np.int64)
+        if self.config.read_flux_v_s > 0:
+            self._m0sq_p = 1.0 / self.gp_s**2
+            self._m0sq_m = 1.0 / self.gm_s**2
+
+    def apply_read_disturb(self) -> int:
+        """Move the devices of every row read since the last call to where its reads left
+        them; returns the rows updated (0 without ``read_flux_v_s``).
+
+        Every read puts V_read on the devices of a driven row for t_pulse with the columns at
+        virtual ground (docs/design.md#read-disturb), so after n reads a device has taken the
+        flux n phi_read. Eq. (11) from the programmed memristance M0: M^2 = M0^2 + 2 k n
+        phi_read (k < 0: M falls), held at R_ON; M^2 is linear in the flux, so applying the
+        reads in batches lands on the same M as one read at a time. Stuck devices do not
+        move. G+ - G- and the segments' G+ + G- (the read energy) are updated in place,
+        so the compiled read sees them at once. A crossbar without variability stores only
+        its programmed cells: the others of a driven segment are G_min pairs, whose two
+        devices move alike (no current); their read energy stays at G_min, a lower bound.
+        """
+        phi = self.config.read_flux_v_s
+        if phi <= 0:
+            return 0
+        rows = np.flatnonzero(self.row_reads != self._row_reads_applied)
+        if rows.size == 0:
+            return 0
+        self._row_reads_applied[rows] = self.row_reads[rows]
+        cells = _ranges(self.indptr[rows], self.indptr[rows + 1])
+        n_reads = np.repeat(self.row_reads[rows], self.indptr[rows + 1] - self.indptr[rows])
+        dm2 = 2.0 * self.memristor.k_ohm_per_c * phi * n_reads      # eq. (11): M^2 - M0^2 = 2 k phi
+        r_on2 = self.memristor.r_on_ohm ** 2
+        for g, m0sq, fault in ((self.gp_s, self._m0sq_p, self.fault_p), (self.gm_s, self._m0sq_m, self.fault_m)):
+            moved = 1.0 / np.sqrt(np.maximum(m0sq[cells] + dm2, r_on2))
+            g[cells] = np.where(fault[cells] != 0, g[cells], moved)
+        self.gdiff_s[cells] = self.gp_s[cells] - self.gm_s[cells]
+        # a segment's G+ + G-: its stored cells (contiguous, in the order of its row's
+        # pairs) and G_min pairs for the cells not stored
+        pairs = _ranges(self._pair_ptr[rows], self._pair_ptr[rows + 1])
+        starts = np.zeros(pairs.size, dtype=np.int64)
+        np.cumsum(self._seg_len[pairs][:-1], out=starts[1:])
+        self._pair_g_s[pairs] = (np.add.reduceat(self.gp_s[cells] + self.gm_s[cells], starts)
+                                 + (self._pair_ncols[pairs] - self._seg_len[pairs]) * 2.0 * self.g_min_s)
+        return int(rows.size)
+
     def read_arrays(self) -> ReadArrays:
         """The arrays of the compiled read (:func:`hwsim.kernels.crossbar_read`), for callers
         that fuse the read into their own compiled loop (with :meth:`advance_reads`). The
         counters among them are live and tick in place."""
         return ReadArrays(self.indptr, self.indices, self.gdiff_s, self._pair_ptr, self._pair_tile, self._pair_nnz,
                           self._pair_ncols, self._pair_g_s, self.tile_ncols, self._c_row, self._c_cell, self._c_col,
-                          self._c_syn, self._c_g, self._tile_stamp)
+                          self._c_syn, self._c_g, self._tile_stamp, self.row_reads)
 
     def advance_reads(self, n_reads: int) -> int:
         """Account ``n_reads`` reads that a fused caller performs with stamps

@@ -690,7 +690,8 @@ class ReadArrays(NamedTuple):
     tile_ncols : columns of each tile;
     c_row, c_cell, c_col, c_syn, c_g : live per-tile counters (row activations, cells
         read, column integrations, synaptic events, conductance read);
-    tile_stamp : read number at which each tile last integrated its columns.
+    tile_stamp : read number at which each tile last integrated its columns;
+    row_reads : reads of each row since the crossbar was built (read disturb).
     """
 
     indptr: np.ndarray
@@ -708,11 +709,13 @@ class ReadArrays(NamedTuple):
     c_syn: np.ndarray
     c_g: np.ndarray
     tile_stamp: np.ndarray
+    row_reads: np.ndarray
 
 
 def crossbar_read_py(rows, xb, out, stamp):  # pragma: no cover - the compiled one runs
     """Add sum of G+ - G- over ``rows`` (one entry per spike) into ``out``; tick counters."""
     for r in rows:
+        xb.row_reads[r] += 1
         for p in range(xb.indptr[r], xb.indptr[r + 1]):
             out[xb.indices[p]] += xb.gdiff[p]
         for q in range(xb.pair_ptr[r], xb.pair_ptr[r + 1]):
@@ -768,6 +771,7 @@ def crossbar_count_rows(row_counts, xb):
         c = row_counts[r]
         if c == 0:
             continue
+        xb.row_reads[r] += c
         for k in range(xb.pair_ptr[r], xb.pair_ptr[r + 1]):
             t = xb.pair_tile[k]
             xb.c_row[t] += c

@@ -506,9 +506,11 @@ class PoseCellNetwork:
         self._frame_silent = 0
 
     def end_frame(self) -> FrameActivity:
-        """Close the frame: tick the crossbar's output-spike counters and say what the
+        """Close the frame: tick the crossbar's output-spike counters, let the frame's reads
+        disturb the synapses (``CrossbarConfig.read_flux_v_s``, from the next frame on), and say what the
         network did (its decoded pose, spikes, silent steps, whether the packet split)."""
         self.crossbar.count_output_spikes(self.frame_counts)
+        self.crossbar.apply_read_disturb()   # the frame's reads move the synapses (read_flux_v_s > 0)
         if self.rtl_counters is not None:
             self._tick_rtl_counters()
         counts = self.frame_counts

@@ -300,6 +300,9 @@ def test_bad_weights_are_one_line_errors(bad, match):
     (dict(sigma=-0.1), "sigma"),
     (dict(stuck_on_rate=0.6, stuck_off_rate=0.6), "<= 1"),
     (dict(tile_rows=2.5), "integer"),
+    (dict(read_flux_v_s=-1e-4), "read_flux_v_s: must be a finite number >= 0"),
+    (dict(read_flux_v_s=float("nan")), "read_flux_v_s"),
+    (dict(read_flux_v_s=2.0), "read_flux_v_s: at most 1 V s"),
 ])
 def test_bad_config(kwargs, match):
     with pytest.raises(ParameterError, match=match):
@@ -376,15 +379,16 @@ def _assert_same_crossbar(a: Crossbar, b: Crossbar) -> None:
     (2, CrossbarConfig(tile_rows=7, tile_cols=13)), (2, CrossbarConfig(tile_rows=1, tile_cols=1, levels=3)),
     (3, CrossbarConfig(tile_rows=16, tile_cols=5, w_scale=10.0)), (4, CrossbarConfig(tile_rows=3, tile_cols=4)),
     (5, CrossbarConfig(tile_rows=4, tile_cols=4)), (6, CrossbarConfig()),
-    (2, CrossbarConfig(tile_rows=8, tile_cols=8, sigma=0.3, stuck_on_rate=0.01, seed=2))])
+    (2, CrossbarConfig(tile_rows=8, tile_cols=8, sigma=0.3, stuck_on_rate=0.01, seed=2)),
+    (2, CrossbarConfig(tile_rows=7, tile_cols=13, read_flux_v_s=1e-6))])
 def test_crossbar_from_offsets_equals_the_mapping_of_the_matrix(case, config):
     """Crossbar.from_wraparound (G+, G- once per offset, gathered; routing pairs from the
     sorted rows) and Crossbar.from_weights of the reference matrix: every array and number
     the same, bit for bit (each cell's conductances are the same expressions of the same
     weight; the segment sums add the same values in the same order). The default pose-cell
     networks, a quantised one (levels 16: some weights round to a cancelling pair), tiles that
-    cut rows anywhere, a kernel the size of its grid, and a varied crossbar (mapped by
-    from_weights itself)."""
+    cut rows anywhere, a kernel the size of its grid, a varied crossbar (mapped by
+    from_weights itself) and one whose reads disturb it (stored cells only, as an ideal one)."""
     grid, kernel = _wraparound_cases()[case]
     a = Crossbar.from_wraparound(grid, kernel, config)
     b = Crossbar.from_weights(wraparound_weight_matrix_reference(grid, kernel), config)
@@ -401,3 +405,105 @@ def test_crossbar_from_offsets_equals_the_mapping_of_the_matrix(case, config):
         assert np.count_nonzero(a.wraparound_gdiff_s[kernel == 0]) == 0
     else:
         assert a.wraparound_gdiff_s is None
+
+
+# --- read disturb -----------------------------------------------------------------------
+
+def _disturbed(flux=1e-6, **kw):
+    rng = np.random.default_rng(5)
+    w = rng.normal(size=(40, 30)) * (rng.random((40, 30)) < 0.3)
+    return Crossbar.from_weights(w, CrossbarConfig(tile_rows=8, tile_cols=8, read_flux_v_s=flux, **kw))
+
+
+def _eq11(g0_s, n_reads, flux, mem=MemristorParams()):
+    """A device after n reads of flux phi from G0, eq. (11): M^2 = M0^2 + 2 k n phi, held at R_ON."""
+    return 1.0 / np.sqrt(np.maximum(1.0 / g0_s**2 + 2.0 * mem.k_ohm_per_c * flux * n_reads, mem.r_on_ohm**2))
+
+
+def test_read_disturb_follows_eq11_per_row_read():
+    """Each device of a row read n times sits at eq. (11) after n phi_read of flux (to a few
+    roundings of M^2); rows never read keep their programmed devices bit for bit; a read
+    crossbar is not ideal (it takes the stored-cell read). The read energy's G+ + G- per
+    segment is the sum of its moved devices."""
+    xb = _disturbed()
+    assert not xb.config.ideal
+    gp0, gm0 = xb.gp_s.copy(), xb.gm_s.copy()
+    for rows in ([1, 1, 5, 7], [5], [1]):
+        xb.read_conductance(rows)
+    assert xb.row_reads[[1, 5, 7, 2]].tolist() == [3, 2, 1, 0]
+    assert xb.apply_read_disturb() == 3 and xb.apply_read_disturb() == 0   # nothing new
+    for r, n in ((1, 3), (5, 2), (7, 1), (2, 0), (0, 0)):
+        c = slice(xb.indptr[r], xb.indptr[r + 1])
+        if n == 0:
+            assert np.array_equal(xb.gp_s[c], gp0[c]) and np.array_equal(xb.gm_s[c], gm0[c])
+            continue
+        for g, g0 in ((xb.gp_s[c], gp0[c]), (xb.gm_s[c], gm0[c])):
+            expect = _eq11(g0, n, 1e-6)
+            np.testing.assert_allclose(g, expect, rtol=8 * U * (1 / g0.min()) ** 2 / (1 / g0.max()) ** 2, atol=0)
+            assert np.all(g > g0)   # k < 0: every read lowers M
+        np.testing.assert_array_equal(xb.gdiff_s[c], xb.gp_s[c] - xb.gm_s[c])
+    seg = np.add.reduceat(xb.gp_s + xb.gm_s, np.concatenate([[0], np.cumsum(xb._seg_len)[:-1]]))
+    seg += (xb._pair_ncols - xb._seg_len) * 2.0 * xb.g_min_s
+    np.testing.assert_allclose(xb._pair_g_s, seg, rtol=32 * U)
+    # the next read prices the moved devices
+    before = xb.counters().read_conductance_s.sum()
+    xb.read_conductance([1])
+    pairs = slice(xb._pair_ptr[1], xb._pair_ptr[2])
+    assert xb.counters().read_conductance_s.sum() - before == pytest.approx(xb._pair_g_s[pairs].sum(), rel=1e-12)
+
+
+def test_read_disturb_of_an_unvaried_crossbar_moves_only_its_stored_cells():
+    """Without variability the crossbar stores its programmed cells only, disturbed or not
+    (the other cells of a segment are G_min pairs that move alike: no current), and its
+    reads equal the varied-layout crossbar's with every cell stored, to rounding: the same
+    devices after the same reads."""
+    rng = np.random.default_rng(5)
+    w = rng.normal(size=(40, 30)) * (rng.random((40, 30)) < 0.3)
+    a = Crossbar.from_weights(w, CrossbarConfig(tile_rows=8, tile_cols=8, read_flux_v_s=1e-4))
+    b = Crossbar.from_weights(w, CrossbarConfig(tile_rows=8, tile_cols=8, read_flux_v_s=1e-4,
+                                                stuck_off_rate=1e-300))   # varied: every cell stored
+    assert a.gp_s.size == np.count_nonzero(w) < b.gp_s.size
+    rows = rng.integers(0, 40, 500)
+    for xb in (a, b):
+        for chunk in np.array_split(rows, 5):
+            xb.read_conductance(chunk)
+            xb.apply_read_disturb()
+    probe = np.arange(40)
+    np.testing.assert_allclose(a.read_conductance(probe), b.read_conductance(probe), rtol=1e-9,
+                               atol=1e-12 * a.g_max_s)
+    # the energy of the unstored G_min pairs stays at G_min in a: a lower bound of b's
+    assert a.counters().read_conductance_s.sum() <= b.counters().read_conductance_s.sum()
+
+
+def test_read_disturb_in_batches_equals_one_read_at_a_time():
+    """M^2 is linear in the flux: applying ten reads at once lands where ten single
+    applications do (to rounding), and a zero flux leaves every device as programmed."""
+    a, b = _disturbed(), _disturbed()
+    for _ in range(10):
+        a.read_conductance([3, 4])
+        a.apply_read_disturb()
+        b.read_conductance([3, 4])
+    b.apply_read_disturb()
+    np.testing.assert_allclose(a.gp_s, b.gp_s, rtol=1e-12)
+    np.testing.assert_allclose(a.gm_s, b.gm_s, rtol=1e-12)
+    off = _disturbed(flux=0.0)
+    g0 = off.gp_s.copy()
+    off.read_conductance([3, 4])
+    assert off.apply_read_disturb() == 0 and np.array_equal(off.gp_s, g0)
+
+
+def test_read_disturb_saturates_at_r_on_and_spares_stuck_devices():
+    """The paper's read (0.1 V for 1 ms, 1e-4 V s) drives a device below ~200 ohm to R_ON in
+    one read (2 k phi = -4e4 ohm^2); a thousand reads take most devices there; a stuck
+    device does not move."""
+    xb = _disturbed(flux=1e-4, stuck_on_rate=0.1, stuck_off_rate=0.1, seed=2)
+    g0 = xb.gp_s.copy()
+    xb.read_conductance(np.repeat(np.arange(xb.n_in), 1000))
+    xb.apply_read_disturb()
+    stuck = xb.fault_p != FAULT_NONE
+    assert stuck.any() and np.array_equal(xb.gp_s[stuck], g0[stuck])
+    free = ~stuck
+    assert np.all(xb.gp_s[free] <= xb.g_max_s * (1 + 1e-12))
+    m0 = 1.0 / g0[free]
+    gone = m0**2 + 2 * MemristorParams().k_ohm_per_c * 1e-4 * 1000 <= 100.0**2
+    assert gone.any() and np.allclose(xb.gp_s[free][gone], xb.g_max_s, rtol=1e-12)

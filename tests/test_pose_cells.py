@@ -251,6 +251,8 @@ def _assert_same_state(ref: PoseCellNetwork, fused: PoseCellNetwork):
     assert ca.steps == cb.steps
     for name in ("row_activations", "cell_reads", "column_integrations", "synaptic_events", "output_spikes"):
         assert np.array_equal(getattr(ca, name), getattr(cb, name)), name
+    assert np.array_equal(ref.crossbar.row_reads, fused.crossbar.row_reads)
+    assert np.array_equal(ref.crossbar.gdiff_s, fused.crossbar.gdiff_s)
     # the same conductances summed in another order (per frame instead of per read)
     assert np.allclose(ca.read_conductance_s, cb.read_conductance_s, rtol=1e-12, atol=0)
     for a, b in ((ref.pop.energy_total, fused.pop.energy_total), (ref.pop.energy, fused.pop.energy)):
@@ -261,12 +263,13 @@ def _assert_same_state(ref: PoseCellNetwork, fused: PoseCellNetwork):
 
 
 @pytest.mark.parametrize("crossbar,router", [(None, "float"), (CrossbarConfig(sigma=0.05, seed=3), "float"),
-                                             (None, "rtl")])
+                                             (None, "rtl"), (CrossbarConfig(read_flux_v_s=1e-6), "float")])
 def test_fused_kernel_equals_the_reference_steps(crossbar, router):
     """The compiled frame loop (slam._pose_cells_numba) against PoseCellNetwork.step: the
     heading network steering itself, a turn, a learnt view seen again, a clock tick; with
-    an ideal crossbar (the dense read) and a varied one (the stored-cell read), and with
-    the RTL router's words (the reference steps hwsim.rtl.RouterModel itself)."""
+    an ideal crossbar (the dense read) and a varied one (the stored-cell read), with
+    the RTL router's words (the reference steps hwsim.rtl.RouterModel itself), and with
+    reads that disturb the synapses (moved at each frame's end)."""
     ref, fused = _fused_and_reference((16, 16, 24), crossbar, router=router)
     rng = np.random.default_rng(3)
     headings = []
@@ -366,6 +369,33 @@ def test_rtl_event_counters_hold_the_ledgers_counts():
             held = np.flatnonzero((xb.tiles[:, 1] == band) & (reg[:, 1] > 0))
             assert held.size <= 1 and (held.size == 0 or xb.tiles[held[0], 0] == xb.tiles[xb.tiles[:, 1] == band, 0].max())
     assert c.output_spikes.sum() > 0
+
+
+def test_read_disturb_moves_the_weights_the_packet_reads():
+    """Ablation of the device effect: with the paper's read (1e-4 V s) the synapses of the
+    rows the packet drove move during the flight (every cell of those rows has a device
+    that moved, those of rows never read did not), and the spikes differ from the undisturbed network's
+    (read_flux_v_s = 0, the ideal crossbar: the same weights as programmed)."""
+    nets = {}
+    for flux in (0.0, 1e-4):
+        cfg = CrossbarConfig(read_flux_v_s=flux)
+        net = PoseCellNetwork(PoseCellParams(shape=(12, 12, 12)), neuron=ALT, crossbar=cfg)
+        net.inject_packet((4, 5, 6), 2.0)
+        g0 = (net.crossbar.gp_s.copy(), net.crossbar.gm_s.copy())
+        for _ in range(5):
+            net.start_frame()
+            net.run_steps(100, (1.0, 0.0), 1e-3, 0.0, heading_rad=np.zeros(100))
+            net.end_frame()
+        nets[flux] = (net, g0)
+    net, g0 = nets[1e-4]
+    xb = net.crossbar
+    read = xb.row_reads > 0
+    assert read.any() and not read.all()
+    rows_of = np.repeat(np.arange(xb.n_in), np.diff(xb.indptr))
+    moved = (xb.gp_s != g0[0]) | (xb.gm_s != g0[1])
+    assert moved[read[rows_of]].all() and not moved[~read[rows_of]].any()
+    assert not np.array_equal(nets[0.0][0].frame_counts, net.frame_counts)
+    assert np.array_equal(nets[0.0][0].crossbar.gp_s, nets[0.0][1][0])
 
 
 def test_run_steps_refuses_wrong_heading_count():
