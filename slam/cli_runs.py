@@ -56,7 +56,8 @@ def cmd_stats(args: argparse.Namespace) -> int:
                   seed0=args.seed0, reference=args.reference, config=tables,
                   progress=not args.no_progress, connect_timeout_s=args.connect_timeout_s)
     t1 = r.table1.set_index("statistic")["value"]
-    print(f"{args.trajectory}: {len(r.records)} runs ({r.new_runs} new, {r.skipped_runs} already in {args.out})")
+    print(f"{args.trajectory}: {len(r.records)} runs ({r.new_runs} new, {r.skipped_runs} already in {args.out})"
+          + (f"; {r.silent_runs} ended with a silent pose-cell network, left out of the tables" if r.silent_runs else ""))
     print(f"  RMSE mean {t1['mean']:.3f} m, median {t1['median']:.3f} m, sd {t1['std']:.3f} m, "
           f"min {t1['min']:.3f} m, max {t1['max']:.3f} m, IQR {t1['iqr']:.3f} m, "
           f"kurtosis {t1['kurtosis']:.2f}, skewness {t1['skewness']:.2f}")

@@ -187,12 +187,33 @@ def run_one(params: Mapping[str, Any]) -> dict[str, Any]:
     A pure function of ``params`` (the same parameters give the same metrics, except
     ``wall_time_s`` and ``real_time_factor``): what :func:`run_many` maps.
     """
-    from .ratslam import run_ratslam
+    from .ratslam import NetworkSilent, run_ratslam
 
     p = normalise_params(params)
     cfg = ratslam_config(p)
-    result = run_ratslam(flight_for(p, cfg), cfg)
+    flight = flight_for(p, cfg)
+    try:
+        result = run_ratslam(flight, cfg)
+    except NetworkSilent as exc:   # a result: the pose cells stopped carrying a pose
+        return silent_record(p, str(exc))
     return {"metrics": _scalars(result.metrics), "counters": result.counters.to_dict()}
+
+
+def silent_record(params: Mapping[str, Any], message: str) -> dict[str, Any]:
+    """The record of a run whose pose-cell network fell silent (``slam.ratslam.NetworkSilent``):
+    no estimate, so ``rmse_m`` is None and ``network_silent`` says which network and when. The
+    statistics leave such runs out and count them; a sweep counts a value where they are
+    the majority as broken (:mod:`slam.sweep`)."""
+    return {"metrics": {"trajectory": str(params.get("trajectory")), "rmse_m": None, "odometry_rmse_m": None,
+                        "network_silent": message},
+            "counters": None}
+
+
+def finite_rmse(records: Sequence[Mapping[str, Any]]) -> tuple[list[float], int]:
+    """The RMSEs of the records that have one, and how many fell silent (no RMSE)."""
+    rmse = [r["metrics"].get("rmse_m") for r in records]
+    ok = [float(x) for x in rmse if isinstance(x, (int, float)) and not isinstance(x, bool)]
+    return ok, len(rmse) - len(ok)
 
 
 def check_params(params_list: Sequence[Mapping[str, Any]]) -> list[dict]:

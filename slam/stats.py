@@ -35,7 +35,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from .errors import InputError
-from .runs import RunFunction, normalise_params, run_many, run_one
+from .runs import RunFunction, finite_rmse, normalise_params, run_many, run_one
 from .runstore import RunStore
 
 __all__ = ["run_one", "describe", "runs_test", "table1", "table2", "PAPER_TABLE1", "PAPER_TABLE2", "PAPER_TABLE3",
@@ -224,6 +224,7 @@ class StatsResult:
     new_runs: int
     skipped_runs: int
     paths: dict[str, Path]
+    silent_runs: int = 0      # runs whose pose cells fell silent: left out of the tables
 
 
 def stats_params(trajectory: str, runs: int, seed0: int = 0, config: Mapping[str, Any] | None = None,
@@ -269,7 +270,11 @@ def run_stats(trajectory: str, runs: int, out, workers: int | None = None, sched
                                desc=f"stats {trajectory}", connect_timeout_s=connect_timeout_s)
         finally:   # every finished run, also when some failed or the sweep was interrupted
             parquet = store.write_parquet(profiles)
-    rmse = [r["metrics"]["rmse_m"] for r in records]
+    rmse, silent = finite_rmse(records)
+    if not rmse:
+        raise InputError(f"stats {trajectory}: every one of the {len(records)} runs ended with a silent pose-cell "
+                         f"network ({records[0]['metrics'].get('network_silent') if records else ''}): "
+                         f"no RMSE to describe")
     t1, t2 = table1(rmse, trajectory), table2(rmse, trajectory, reference)
     folder = Path(out)
     paths = {"records": store.path, "parquet": parquet, "table1": folder / "table1.csv",
@@ -279,7 +284,7 @@ def run_stats(trajectory: str, runs: int, out, workers: int | None = None, sched
             (t1 if key == "table1" else t2).to_csv(tmp, index=False)
     name = records[0]["metrics"].get("trajectory", trajectory) if records else trajectory
     plot_box(paths["boxplot"], rmse, title=f"{name}: RMSE of {len(rmse)} runs (seeds {seed0}-{seed0 + runs - 1})")
-    return StatsResult(records, t1, t2, len(plist) - before, before, paths)
+    return StatsResult(records, t1, t2, len(plist) - before, before, paths, silent)
 
 
 def _rid(params: Mapping[str, Any]) -> str:

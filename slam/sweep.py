@@ -221,11 +221,13 @@ def summarise(axis: Axis, grid, nominal_runs, store: RunStore, profiles: Sequenc
 
     def agg(runs: list[dict]) -> dict[str, Any]:
         recs = store.records([run_id(p) for p in runs])
-        rmse = np.array([r["metrics"]["rmse_m"] for r in recs], float)
-        row = {"n": len(recs),
+        # a run whose pose cells fell silent has no estimate: it counts as infinitely wrong
+        rmse = np.array([r["metrics"]["rmse_m"] if r["metrics"].get("rmse_m") is not None else math.inf
+                         for r in recs], float)
+        row = {"n": len(recs), "silent": int(np.count_nonzero(np.isinf(rmse))),
                "rmse_median_m": float(np.median(rmse)) if rmse.size else math.nan,
                "rmse_mean_m": float(rmse.mean()) if rmse.size else math.nan,
-               "rmse_std_m": float(rmse.std(ddof=1)) if rmse.size > 1 else math.nan,
+               "rmse_std_m": float(rmse.std(ddof=1)) if rmse.size > 1 and np.all(np.isfinite(rmse)) else math.nan,
                "rmse_min_m": float(rmse.min()) if rmse.size else math.nan,
                "rmse_max_m": float(rmse.max()) if rmse.size else math.nan}
         for key in ("odometry_rmse_m",):
@@ -239,7 +241,7 @@ def summarise(axis: Axis, grid, nominal_runs, store: RunStore, profiles: Sequenc
             e = [x for x in e if math.isfinite(x)]
             row[f"energy_median_j.{name}"] = float(np.median(e)) if e else math.nan
         row["rmse_all_m"] = rmse.tolist()
-        row["loop_closures_all"] = [r["metrics"].get("loop_closures") for r in recs]
+        row["loop_closures_all"] = [r["metrics"].get("loop_closures", math.nan) for r in recs]
         row["energy_all_j"] = [record_energy_j(r, next(iter(profs.values()))) for r in recs] if profs else []
         return row
 
@@ -302,8 +304,15 @@ def plot_sweep(path, table, axis: Axis, breaks: Sequence[Any], profile: str | No
     log_x = numeric and np.all(xs > 0) and xs.max() / xs.min() >= 100
     fig, axes = plt.subplots(1, 3, figsize=(14, 4.2))
     ax_r, ax_l, ax_e = axes
+    finite_all = [y for ys in table["rmse_all_m"] for y in ys if math.isfinite(y)]
+    top = 1.15 * max(finite_all) if finite_all else 1.0
     for x, ys in zip(xs, table["rmse_all_m"]):
         ax_r.plot([x] * len(ys), ys, ".", color="tab:blue", alpha=0.5, ms=5)
+        n_silent = sum(1 for y in ys if not math.isfinite(y))
+        if n_silent:   # no estimate: drawn above the others
+            ax_r.plot([x], [top], "x", color="tab:red", ms=8)
+            ax_r.annotate(f"{n_silent} silent", (x, top), textcoords="offset points", xytext=(3, -10),
+                          color="tab:red", fontsize=7)
     ax_r.plot(xs[order], table["rmse_median_m"].to_numpy()[order], "-o", color="tab:blue", label="median RMSE")
     nominal_rmse = table.attrs.get("nominal_rmse_median_m", math.nan)
     threshold = table.attrs.get("threshold_m", math.nan)

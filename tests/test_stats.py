@@ -460,3 +460,42 @@ def test_run_one_is_a_pure_function_of_its_parameters(tiny_flight):
     assert a == b
     assert {"rmse_m", "odometry_rmse_m", "loop_closures", "experiences"} <= set(a["metrics"])
     assert "networks" in a["counters"]
+
+
+def test_a_silent_network_is_a_result_not_a_failure(tiny_flight, tmp_path):
+    """run_one records a run whose pose cells fall silent (no RMSE, which network and when)
+    instead of failing the sweep; slam stats leaves such runs out of the tables and counts
+    them; a sweep counts them as infinitely wrong, so a value where they are the majority
+    breaks. Ablation: the same tiny flight with working cells has an RMSE."""
+    from slam.runs import finite_rmse, run_one, silent_record
+
+    silent_cfg = {**TINY, "pose_cells_xyz": {**TINY.get("pose_cells_xyz", {}), "exc_current_a": 1e-15,
+                                             "bias_a": 0.0}}
+    rec = run_one({"trajectory": str(tiny_flight), "seed": 1, "config": silent_cfg, "simulation": TINY_SIM})
+    assert rec["metrics"]["rmse_m"] is None and rec["counters"] is None
+    assert rec["metrics"]["network_silent"].startswith("pose_cells_xyz: ")
+    ok = run_one({"trajectory": str(tiny_flight), "seed": 1, "config": TINY, "simulation": TINY_SIM})
+    assert isinstance(ok["metrics"]["rmse_m"], float) and "network_silent" not in ok["metrics"]
+    assert finite_rmse([rec, ok]) == ([ok["metrics"]["rmse_m"]], 1)
+
+    def sometimes_silent(params):
+        if params["seed"] % 3 == 0:
+            return silent_record(params, "pose_cells_yaw: the network fell silent")
+        return fake_run(params)
+
+    r = run_stats("T3", 6, tmp_path / "s", workers=0, run=sometimes_silent, progress=False)
+    assert r.silent_runs == 2
+    t1 = r.table1.set_index("statistic")["value"]
+    kept = [fake_metrics({"seed": s, "noise_scale": 1.0, "config": {}})["rmse_m"] for s in (1, 2, 4, 5)]
+    assert t1["max"] == pytest.approx(max(kept)) and t1["mean"] == pytest.approx(np.mean(kept))
+
+    def silent_when_noisy(params):
+        if params["noise_scale"] >= 4:
+            return silent_record(params, "pose_cells_xyz: the network fell silent")
+        return fake_run(params)
+
+    w = run_sweep("noise_scale", "1,4", 3, "T3", tmp_path / "w", workers=0, run=silent_when_noisy, progress=False)
+    t = w.table.set_index("value")
+    assert t.loc[4.0, "silent"] == 3 and t.loc[1.0, "silent"] == 0
+    assert t.loc[4.0, "broken"] and not t.loc[1.0, "broken"] and w.breaks == [4.0]
+    assert (tmp_path / "w" / "sweep_noise_scale.png").is_file()
