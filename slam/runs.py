@@ -142,7 +142,7 @@ def first_fraction(dataset, fraction: float):
     import numpy as np
 
     from .datasets import Dataset, GroundTruth
-    from .sensors import GpsSamples, ImuSamples, Odometry
+    from .sensors import AltimeterSamples, GpsSamples, ImuSamples, Odometry
 
     if not 0.0 < fraction <= 1.0:
         raise ParameterError(f"flight_fraction must be in (0, 1], got {fraction!r}")
@@ -164,7 +164,8 @@ def first_fraction(dataset, fraction: float):
                                                               od.yaw_rate_rad_s[:n]),
                    cut(dataset.imu, ImuSamples), cut(dataset.gps, GpsSamples),
                    cut(dataset.ground_truth, GroundTruth),
-                   None if dataset.down_frames is None else dataset.down_frames[:n], meta)
+                   None if dataset.down_frames is None else dataset.down_frames[:n], meta,
+                   None if dataset.altimeter is None else cut(dataset.altimeter, AltimeterSamples))
 
 
 def flight_for(params: Mapping[str, Any], config=None, progress: bool = False):

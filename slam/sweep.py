@@ -302,6 +302,10 @@ def plot_sweep(path, table, axis: Axis, breaks: Sequence[Any], profile: str | No
     xs = np.array(values, float) if numeric else np.arange(len(values), dtype=float)
     order = np.argsort(xs)
     log_x = numeric and np.all(xs > 0) and xs.max() / xs.min() >= 100
+    positive = xs[xs > 0] if numeric else xs[:0]
+    # a grid of decades that starts at 0 (e.g. 0, 1e-10, ..., 1e-4): linear below the smallest
+    symlog_x = (numeric and not log_x and np.all(xs >= 0) and positive.size >= 2
+                and positive.max() / positive.min() >= 100)
     fig, axes = plt.subplots(1, 3, figsize=(14, 4.2))
     ax_r, ax_l, ax_e = axes
     finite_all = [y for ys in table["rmse_all_m"] for y in ys if math.isfinite(y)]
@@ -351,6 +355,9 @@ def plot_sweep(path, table, axis: Axis, breaks: Sequence[Any], profile: str | No
         ax.grid(True, alpha=0.3)
         if log_x:
             ax.set_xscale("log")
+        elif symlog_x:
+            ax.set_xscale("symlog", linthresh=float(positive.min()))
+            ax.set_xlim(-0.1 * float(positive.min()), 2.0 * float(positive.max()))
         if not numeric:
             ax.set_xticks(xs)
             ax.set_xticklabels([str(v) for v in values], rotation=30, fontsize=8)

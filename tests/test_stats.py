@@ -448,6 +448,11 @@ def test_noise_scale_and_flight_fraction():
     k = cut.imu.t_s.size
     assert np.array_equal(cut.imu.accel_m_s2, ds.imu.accel_m_s2[:k]) and cut.imu.t_s[-1] <= t_cut + 1e-9
     assert cut.gps.t_s[-1] <= t_cut + 1e-9 and cut.ground_truth.t_s[-1] <= t_cut + 1e-9
+    # the altimeter too: the default visual-inertial odometry needs it (the cut once dropped it)
+    assert ds.altimeter is not None and cut.altimeter is not None
+    j = cut.altimeter.t_s.size
+    assert 0 < j < ds.altimeter.t_s.size and cut.altimeter.t_s[-1] <= t_cut + 1e-9
+    assert np.array_equal(cut.altimeter.height_m, ds.altimeter.height_m[:j], equal_nan=True)
     assert first_fraction(ds, 1.0) is ds
 
 
