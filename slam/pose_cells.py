@@ -263,10 +263,12 @@ class PoseCellNetwork:
                        if p.router == "rtl" else None)
         self.router_saturated_steps = 0        # steps whose rate the RTL router saturated
         # and the RTL event_counter's registers, ticked per frame (end_frame)
-        self.rtl_counters = EventCounterModel(n_tiles=self.crossbar.n_tiles) if p.router == "rtl" else None
-        self._rtl_seen = (np.zeros(self.crossbar.n_tiles, dtype=np.int64),
-                          np.zeros(self.crossbar.n_tile_cols, dtype=np.int64))
-        self._foot_tile = _foot_tiles(self.crossbar.tiles, self.crossbar.n_tile_cols)
+        self.rtl_counters = None
+        if p.router == "rtl":
+            self.rtl_counters = EventCounterModel(n_tiles=self.crossbar.n_tiles)
+            self._rtl_seen = (np.zeros(self.crossbar.n_tiles, dtype=np.int64),
+                              np.zeros(self.crossbar.n_tile_cols, dtype=np.int64))
+            self._foot_tile = _foot_tiles(self.crossbar.tiles, self.crossbar.n_tile_cols)
         self.decoded = np.full(3, np.nan)      # the last step's decoded pose (cells)
         self._recent = np.full((p.decode_steps, 3), np.nan)   # decoded poses of the last steps
         self._recent_n = 0

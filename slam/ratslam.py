@@ -549,14 +549,14 @@ def rtl_counter_readings(net: PoseCellNetwork) -> dict[str, Any]:
     return out
 
 
-def _network_counters(net: PoseCellNetwork):
-    """The energy ledger's counts of a network; with the RTL periphery (router = "rtl") its
-    row activations and output spikes are what the event_counter registers read."""
+def _network_counters(net: PoseCellNetwork, registers: Mapping[str, Any] | None):
+    """The energy ledger's counts of a network; with the RTL periphery (``registers``, its
+    :func:`rtl_counter_readings`) its row activations and output spikes are what the
+    event_counter registers read."""
     counters = network_counters(net.crossbar, net.pop)
-    if net.rtl_counters is None:
+    if registers is None:
         return counters
-    reg = rtl_counter_readings(net)
-    return replace(counters, row_activations=reg["row_activations"], output_spikes=reg["spikes"])
+    return replace(counters, row_activations=registers["row_activations"], output_spikes=registers["spikes"])
 
 
 def with_router(config: RatSlamConfig, router: str) -> RatSlamConfig:
@@ -635,8 +635,10 @@ def run_ratslam(dataset, config: RatSlamConfig | None = None, progress: bool = F
     flight = float(t[-1] - t[0]) if n > 1 else 0.0
     pops = (slam.net_xyz.pop, slam.net_yaw.pop)
     duration = max(pops[0].steps * slam.dt_s, slam.dt_s)
-    counters = RunCounters(duration_s=duration, networks={
-        "pose_cells_xyz": _network_counters(slam.net_xyz), "pose_cells_yaw": _network_counters(slam.net_yaw)})
+    nets = {"pose_cells_xyz": slam.net_xyz, "pose_cells_yaw": slam.net_yaw}
+    rtl = {name: rtl_counter_readings(net) for name, net in nets.items() if net.rtl_counters is not None}
+    counters = RunCounters(duration_s=duration, networks={name: _network_counters(net, rtl.get(name))
+                                                          for name, net in nets.items()})
     metrics = {
         "trajectory": dataset.name,
         "rmse_m": rmse_m(gt_xyz, est_xyz),
@@ -666,9 +668,6 @@ def run_ratslam(dataset, config: RatSlamConfig | None = None, progress: bool = F
     metrics["per_frame_work"] = {name: {"mean": float(v.mean()) if v.size else 0.0, "max": int(v.max(initial=0))}
                                  for name, v in work.items()}
     work["frame_wall_s"] = frame_wall
-    rtl = {name: rtl_counter_readings(net) for name, net in (("pose_cells_xyz", slam.net_xyz),
-                                                               ("pose_cells_yaw", slam.net_yaw))
-           if net.rtl_counters is not None}
     if rtl:
         metrics["rtl_event_counters"] = rtl
     metrics.update(closure_check(slam.closures, slam.experience_frame, gt_xyz))
