@@ -57,14 +57,18 @@ demo: venv
 	$(VENV)/bin/hwsim report --counters out/demo-T1/counters.json \
 	  --profile memristive-paper --profile memristive-scaled --profile digital-loihi
 
-# every test the README promises: a missing ngspice, libngspice or evo fails by name
+# every test the README promises: a missing ngspice, libngspice or evo fails by name.
+# One pytest worker per core (pytest-xdist), whole files per worker so that a module's
+# fixtures (the flights several tests share) are built once: the 32x32 SPICE tile, one
+# ngspice run of about 400 s, is the critical path and the rest runs beside it
+PYTEST_WORKERS ?= auto
 test: venv
-	MEMSLAM_REQUIRE_ALL=1 $(PY) -m pytest -q
+	MEMSLAM_REQUIRE_ALL=1 $(PY) -m pytest -q -n $(PYTEST_WORKERS) --dist loadfile
 
 # the slow SPICE tiles left out, and a missing tool skips (the summary names it)
 test-quick: venv
 	@echo "make test-quick: skips the slow SPICE tiles and any test whose tool is missing; make test runs everything"
-	MEMSLAM_REQUIRE_ALL=0 $(PY) -m pytest -q -m 'not slow'
+	MEMSLAM_REQUIRE_ALL=0 $(PY) -m pytest -q -n $(PYTEST_WORKERS) --dist loadfile -m 'not slow'
 
 figures report: venv
 	$(VENV)/bin/hwsim figures --out reports/figures --force
