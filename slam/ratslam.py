@@ -65,12 +65,26 @@ class RatSlamParams:
     inject_min_age_templates : only templates older than this many newer ones inject (the
         template of the place just left is familiar too).
     inject_max_cells : a view injects only into a packet within this many cells (on the
-        (x', y', z') torus) of the place it was linked at: a look-alike place farther away
+        (x', y') torus) of the place it was linked at: a look-alike place farther away
         must not drag it. 2 cells = half the default world's ground period (4 m) at 1 m
         cells: a place one period away looks the same, and with the packet's error e it
         appears 4 - e cells off, so the gate must stay below 4 m minus the largest error
         expected (the hover flight: e = 0.8 m made a 3.5-cell gate take a look-alike
         place 3.98 m away; docs/design.md#view-calibration).
+    inject_max_z_cells : and within this many cells on z'. A gate of its own, not a part
+        of one distance over (x', y', z'): the packet's z' can slip by a cell while the
+        drone holds its height (laps flight, seed 0: at 357-359 s, after a corner, with no
+        view injecting), and inside one 2-cell distance that cell left the packet beyond
+        reach of every view it had, so nothing brought z' back and the map grew by 17-46 %
+        a lap from then on. With 1.5 cells a view learnt a cell off on z' injects and
+        pulls z' back; a view two cells off does not (docs/design.md#repeated-laps).
+    inject_max_height_m : and only while the estimate's height (the altimeter's, eqs.
+        29-30) is within this of the height the view's links were learnt at. A down patch
+        is cut to the ground's scale, so over the same ground a template of the climb
+        looks like one of the cruise, and its link is at another z'. Half a cell: a link
+        within it is in the packet's z' cell. A guard, not a measured fix: on the laps
+        flight (seeds 0 and 3, with the one-distance gate of before) it changed nothing
+        (docs/design.md#repeated-laps).
     heading_gain : fraction of a familiar down view's bearing shift that corrects the
         estimate's heading each frame (0: only loop closures correct heading).
     max_heading_offset_deg : a bearing shift beyond this is taken for a false match and not
@@ -85,6 +99,8 @@ class RatSlamParams:
     inject_familiar_views: bool = True
     inject_min_age_templates: int = 10
     inject_max_cells: float = 2.0
+    inject_max_z_cells: float = 1.5
+    inject_max_height_m: float = 0.5
     heading_gain: float = 0.3
     max_heading_offset_deg: float = 10.0
 
@@ -96,6 +112,8 @@ class RatSlamParams:
         check_field(self, "inject_min_age_templates", check_integer, minimum=0)
         check_field(self, "heading_gain", nonneg=True)
         check_field(self, "inject_max_cells", positive=True)
+        check_field(self, "inject_max_z_cells", positive=True)
+        check_field(self, "inject_max_height_m", positive=True)
         check_field(self, "max_heading_offset_deg", nonneg=True)
         if not self.heading_gain <= 1:
             raise InputError(f"RatSlamParams.heading_gain: must be in [0, 1], got {self.heading_gain!r}")
@@ -262,6 +280,7 @@ class RatSlam:
         self._last_view: ViewResult | None = None
         self._link_pose: dict[int, NDArray[np.float64]] = {}   # P where each view was linked
         self._link_yaw: dict[int, float] = {}   # the estimate's heading when each was linked (rad)
+        self._link_height: dict[int, float] = {}   # the estimate's height when each was linked (m)
         self.split_frames = {"pose_cells_xyz": 0, "pose_cells_yaw": 0}
         self.views_injected = 0
         self.heading_corrections = 0
@@ -315,25 +334,31 @@ class RatSlam:
 
         Of the templates the view matches (its look-alikes, ``ViewResult.matches``), the one
         linked nearest to the (x', y', z') packet injects, if within ``inject_max_cells`` of
-        it: in a repetitive world the best match of eq. (13) is any place a ground period
-        away, the packet says which (docs/design.md#look-alike-views). Both networks take
+        it on (x', y') and ``inject_max_z_cells`` on z', and learnt within
+        ``inject_max_height_m`` of the estimate's height now: in a repetitive world the best
+        match of eq. (13) is any place a ground period away, the packet says which (docs/design.md#look-alike-views). Both networks take
         the cells linked to that template, the heading network's moved on theta' by the
         drone's turn since they were learnt (:meth:`_inject_links`)."""
         cfg, view = self.config, self._last_view
         if view is None or view.is_new or not cfg.ratslam.inject_familiar_views:
             return None, None
         newest = self.local_view.n_templates - 1
+        height = float(self.em.current_pose()[0][2])
         pos = [i for i, j in enumerate(view.matches[: view.close_matches])
-               if newest - j >= cfg.ratslam.inject_min_age_templates and int(j) in self._link_pose]
+               if newest - j >= cfg.ratslam.inject_min_age_templates and int(j) in self._link_pose
+               and abs(height - self._link_height[int(j)]) <= cfg.ratslam.inject_max_height_m]
         ids = [int(view.matches[i]) for i in pos]
         if not ids:
             return None, None
         here = self.net_xyz.pose_cells()
         n = np.array(self.config.pose_cells_xyz.shape, dtype=np.float64)
         d = np.abs(here[None, :] - np.array([self._link_pose[j][:3] for j in ids])) % n
-        dist = np.sqrt(np.sum(np.minimum(d, n - d) ** 2, axis=1))
+        d = np.minimum(d, n - d)
+        dist = np.sqrt(np.sum(d ** 2, axis=1))
         best = int(np.argmin(dist))
-        if not dist[best] <= cfg.ratslam.inject_max_cells:
+        # the gates: x', y' within inject_max_cells, z' within inject_max_z_cells
+        if not (np.hypot(d[best, 0], d[best, 1]) <= cfg.ratslam.inject_max_cells
+                and d[best, 2] <= cfg.ratslam.inject_max_z_cells):
             return None, None
         k = ids[best]
         offset = self._plausible(float(view.match_offsets_rad[pos[best]])) or 0.0
@@ -449,7 +474,9 @@ class RatSlam:
             self.net_xyz.learn_view(view.template_id)
             self.net_yaw.learn_view(view.template_id)
             self._link_pose[view.template_id] = self.pose_cells()
-            self._link_yaw[view.template_id] = float(self.em.current_pose()[1])
+            xyz, yaw = self.em.current_pose()
+            self._link_yaw[view.template_id] = float(yaw)
+            self._link_height[view.template_id] = float(xyz[2])
 
     def _record_drift(self) -> None:
         """Per frame and network: M quantiles, and the frame's spikes per neuron step (a

@@ -573,3 +573,54 @@ def test_experiences_at_minute_counts_the_map_at_each_whole_minute():
     assert experiences_at_minute(made, t) == [3, 4, 5]
     assert experiences_at_minute({0: 0}, t[:500]) == []
 
+
+
+@pytest.mark.parametrize("gate_m, rise_m, injects", [(0.5, 0.0, True), (0.5, 0.3, True), (0.5, 1.0, False),
+                                                      (1e6, 1.0, True)])
+def test_a_view_learnt_at_another_height_does_not_inject(short_flight, gate_m, rise_m, injects):
+    """A down template is cut to the ground's scale, so a view learnt on a climb looks like
+    the cruise's over the same ground; its link is at another z' and would drag the packet
+    there (docs/design.md#repeated-laps). With the packet where the view was learnt and
+    only the estimate's height (the altimeter's) moved by ``rise_m``: the view injects
+    within ``inject_max_height_m`` and not beyond it; without the gate (1e6 m) it injects
+    a metre up as well (the ablation: the packet's distance alone lets it through)."""
+    from slam.ratslam import RatSlam
+
+    ds = simulate(str(short_flight), seed=0, config=SIM)
+    cfg = RatSlamConfig(ratslam=RatSlamParams(inject_min_age_templates=0, inject_max_height_m=gate_m))
+    slam = RatSlam(cfg, start_xyz_m=ds.position_xyz_m[0], start_yaw_rad=float(ds.yaw_rad[0]),
+                   down_camera=SIM.down_camera)
+    xyz, yaw = slam.em.current_pose()
+    view = slam.local_view.observe_down(ds.down_frames[0], float(yaw), float(xyz[2]))
+    assert view.is_new
+    slam.learn(view)
+    slam._last_view = view._replace(is_new=False, matches=np.array([view.template_id]), close_matches=1,
+                                    match_offsets_rad=np.array([math.nan]))
+    slam.em.integrate([0.0, 0.0, rise_m], 0.0)
+    assert slam.em.current_pose()[0][2] == pytest.approx(xyz[2] + rise_m)
+    inj_xyz, inj_yaw = slam._injections()
+    assert (inj_xyz is not None) == injects and (inj_yaw is not None) == injects
+    assert slam.views_injected == int(injects)
+
+
+@pytest.mark.parametrize("off_cells, injects", [((1.9, 0.0, 1.4), True), ((0.0, 0.0, 1.0), True),
+                                                ((2.1, 0.0, 0.0), False), ((0.0, 0.0, 2.0), False),
+                                                ((1.3, -1.3, 0.5), True)])
+def test_views_inject_within_the_place_and_the_z_gates(short_flight, off_cells, injects):
+    """The injection gates are one on (x', y') (``inject_max_cells``, 2) and one on z'
+    (``inject_max_z_cells``, 1.5), not one distance over the three axes: a packet whose
+    z' slipped a cell is still within reach of its views, which pull it back
+    (docs/design.md#repeated-laps). (1.9, 0, 1.4) cells is 2.36 cells in one distance,
+    which the gate of before refused."""
+    from slam.ratslam import RatSlam
+
+    ds = simulate(str(short_flight), seed=0, config=SIM)
+    slam = RatSlam(RatSlamConfig(ratslam=RatSlamParams(inject_min_age_templates=0)),
+                   start_xyz_m=ds.position_xyz_m[0], start_yaw_rad=float(ds.yaw_rad[0]), down_camera=SIM.down_camera)
+    xyz, yaw = slam.em.current_pose()
+    view = slam.local_view.observe_down(ds.down_frames[0], float(yaw), float(xyz[2]))
+    slam.learn(view)
+    slam._link_pose[view.template_id][:3] += np.array(off_cells)
+    slam._last_view = view._replace(is_new=False, matches=np.array([view.template_id]), close_matches=1,
+                                    match_offsets_rad=np.array([math.nan]))
+    assert (slam._injections()[0] is not None) == injects
