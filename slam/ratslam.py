@@ -336,9 +336,10 @@ class RatSlam:
         linked nearest to the (x', y', z') packet injects, if within ``inject_max_cells`` of
         it on (x', y') and ``inject_max_z_cells`` on z', and learnt within
         ``inject_max_height_m`` of the estimate's height now: in a repetitive world the best
-        match of eq. (13) is any place a ground period away, the packet says which (docs/design.md#look-alike-views). Both networks take
-        the cells linked to that template, the heading network's moved on theta' by the
-        drone's turn since they were learnt (:meth:`_inject_links`)."""
+        match of eq. (13) is any place a ground period away, the packet says which
+        (docs/design.md#look-alike-views). Both networks take the cells linked to that
+        template, the heading network's moved on theta' by the drone's turn since they were
+        learnt (:meth:`_inject_links`)."""
         cfg, view = self.config, self._last_view
         if view is None or view.is_new or not cfg.ratslam.inject_familiar_views:
             return None, None

@@ -42,8 +42,14 @@ def short_flight(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def short_run(short_flight, tmp_path_factory):
-    ds = simulate(str(short_flight), seed=0, config=SIM, progress=False)
+def short_dataset(short_flight):
+    """The short flight simulated once (seed 0, the down camera and the altimeter)."""
+    return simulate(str(short_flight), seed=0, config=SIM, progress=False)
+
+
+@pytest.fixture(scope="module")
+def short_run(short_dataset, tmp_path_factory):
+    ds = short_dataset
     res = run_ratslam(ds)
     out = write_run(res, tmp_path_factory.mktemp("run") / "out")
     return ds, res, out
@@ -206,6 +212,14 @@ def test_look_alike_place_elsewhere_closes_no_loop(triangle_runs):
     assert m["loop_closures"] == 0 and m["false_closures"] == 0
 
 
+def _restart_packet(net, offset_cells) -> None:
+    """The packet restarted ``offset_cells`` from where it is, as the launch starts it (no
+    charge left on the old packet's membranes)."""
+    here = net.pose_cells()
+    net.pop.v_v[...] = net.neuron.v_reset_v
+    net.inject_packet(here + np.asarray(offset_cells, dtype=np.float64), 2.0)
+
+
 def test_the_pose_cells_decide_the_closure(tmp_path_factory, monkeypatch):
     """Ablation: the home triangle again, with the (x', y', z') packet moved by 3 cells
     (3 m) at the end of the second leg. The experience-map position still agrees with the
@@ -220,12 +234,7 @@ def test_the_pose_cells_decide_the_closure(tmp_path_factory, monkeypatch):
 
     def displaced(self, frame, timing=None):
         if self.frame_index == int(0.6 * len(ds)):
-            # the packet restarted 3 cells along x', as the launch starts it (no charge left
-            # on the old packet's membranes)
-            net = self.net_xyz
-            here = net.pose_cells()
-            net.pop.v_v[...] = net.neuron.v_reset_v
-            net.inject_packet(here + np.array([3.0, 0.0, 0.0]), 2.0)
+            _restart_packet(self.net_xyz, (3.0, 0.0, 0.0))
         return orig(self, frame, timing)
 
     monkeypatch.setattr(R.RatSlam, "process_frame", displaced)
@@ -574,30 +583,35 @@ def test_experiences_at_minute_counts_the_map_at_each_whole_minute():
     assert experiences_at_minute({0: 0}, t[:500]) == []
 
 
-
-@pytest.mark.parametrize("gate_m, rise_m, injects", [(0.5, 0.0, True), (0.5, 0.3, True), (0.5, 1.0, False),
-                                                      (1e6, 1.0, True)])
-def test_a_view_learnt_at_another_height_does_not_inject(short_flight, gate_m, rise_m, injects):
-    """A down template is cut to the ground's scale, so a view learnt on a climb looks like
-    the cruise's over the same ground; its link is at another z' and would drag the packet
-    there (docs/design.md#repeated-laps). With the packet where the view was learnt and
-    only the estimate's height (the altimeter's) moved by ``rise_m``: the view injects
-    within ``inject_max_height_m`` and not beyond it; without the gate (1e6 m) it injects
-    a metre up as well (the ablation: the packet's distance alone lets it through)."""
+def _one_view_learnt(ds, params: RatSlamParams):
+    """A loop that has learnt the first frame's down view, and sees it again as the last
+    frame's (familiar) view: what :meth:`RatSlam._injections` decides on."""
     from slam.ratslam import RatSlam
 
-    ds = simulate(str(short_flight), seed=0, config=SIM)
-    cfg = RatSlamConfig(ratslam=RatSlamParams(inject_min_age_templates=0, inject_max_height_m=gate_m))
-    slam = RatSlam(cfg, start_xyz_m=ds.position_xyz_m[0], start_yaw_rad=float(ds.yaw_rad[0]),
-                   down_camera=SIM.down_camera)
+    slam = RatSlam(RatSlamConfig(ratslam=params), start_xyz_m=ds.position_xyz_m[0],
+                   start_yaw_rad=float(ds.yaw_rad[0]), down_camera=SIM.down_camera)
     xyz, yaw = slam.em.current_pose()
     view = slam.local_view.observe_down(ds.down_frames[0], float(yaw), float(xyz[2]))
     assert view.is_new
     slam.learn(view)
     slam._last_view = view._replace(is_new=False, matches=np.array([view.template_id]), close_matches=1,
                                     match_offsets_rad=np.array([math.nan]))
+    return slam, view.template_id
+
+
+@pytest.mark.parametrize("gate_m, rise_m, injects", [(0.5, 0.0, True), (0.5, 0.3, True), (0.5, 1.0, False),
+                                                      (1e6, 1.0, True)])
+def test_a_view_learnt_at_another_height_does_not_inject(short_dataset, gate_m, rise_m, injects):
+    """A down template is cut to the ground's scale, so a view learnt on a climb looks like
+    the cruise's over the same ground; its link is at another z' and would drag the packet
+    there (docs/design.md#repeated-laps). With the packet where the view was learnt and
+    only the estimate's height (the altimeter's) moved by ``rise_m``: the view injects
+    within ``inject_max_height_m`` and not beyond it; without the gate (1e6 m) it injects
+    a metre up as well (the ablation: the packet's distance alone lets it through)."""
+    slam, _ = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0, inject_max_height_m=gate_m))
+    z0 = slam.em.current_pose()[0][2]
     slam.em.integrate([0.0, 0.0, rise_m], 0.0)
-    assert slam.em.current_pose()[0][2] == pytest.approx(xyz[2] + rise_m)
+    assert slam.em.current_pose()[0][2] == pytest.approx(z0 + rise_m)
     inj_xyz, inj_yaw = slam._injections()
     assert (inj_xyz is not None) == injects and (inj_yaw is not None) == injects
     assert slam.views_injected == int(injects)
@@ -606,21 +620,61 @@ def test_a_view_learnt_at_another_height_does_not_inject(short_flight, gate_m, r
 @pytest.mark.parametrize("off_cells, injects", [((1.9, 0.0, 1.4), True), ((0.0, 0.0, 1.0), True),
                                                 ((2.1, 0.0, 0.0), False), ((0.0, 0.0, 2.0), False),
                                                 ((1.3, -1.3, 0.5), True)])
-def test_views_inject_within_the_place_and_the_z_gates(short_flight, off_cells, injects):
+def test_views_inject_within_the_place_and_the_z_gates(short_dataset, off_cells, injects):
     """The injection gates are one on (x', y') (``inject_max_cells``, 2) and one on z'
     (``inject_max_z_cells``, 1.5), not one distance over the three axes: a packet whose
     z' slipped a cell is still within reach of its views, which pull it back
     (docs/design.md#repeated-laps). (1.9, 0, 1.4) cells is 2.36 cells in one distance,
     which the gate of before refused."""
-    from slam.ratslam import RatSlam
-
-    ds = simulate(str(short_flight), seed=0, config=SIM)
-    slam = RatSlam(RatSlamConfig(ratslam=RatSlamParams(inject_min_age_templates=0)),
-                   start_xyz_m=ds.position_xyz_m[0], start_yaw_rad=float(ds.yaw_rad[0]), down_camera=SIM.down_camera)
-    xyz, yaw = slam.em.current_pose()
-    view = slam.local_view.observe_down(ds.down_frames[0], float(yaw), float(xyz[2]))
-    slam.learn(view)
-    slam._link_pose[view.template_id][:3] += np.array(off_cells)
-    slam._last_view = view._replace(is_new=False, matches=np.array([view.template_id]), close_matches=1,
-                                    match_offsets_rad=np.array([math.nan]))
+    slam, key = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0))
+    slam._link_pose[key][:3] += np.array(off_cells)
     assert (slam._injections()[0] is not None) == injects
+
+
+def _z_after_a_slip(ds, params: RatSlamParams, slip_frame: int):
+    """The (x', y', z') packet's decoded z' per frame, with the packet moved up one cell on
+    z' at ``slip_frame`` (restarted there, as in the displaced-packet ablation)."""
+    from slam import ratslam as R
+
+    rows = []
+    orig = R.RatSlam.process_frame
+
+    def slipped(self, frame, timing=None):
+        if self.frame_index == slip_frame:
+            net = self.net_xyz
+            _restart_packet(net, (0.0, 0.0, 1.0))
+            # and the decode of the last steps with it, as in a slip (the injection gate
+            # of this frame reads the decoded pose)
+            net._recent[:, 2] = (net._recent[:, 2] + 1.0) % net.params.shape[2]
+        out = orig(self, frame, timing)
+        rows.append(self.net_xyz.pose_cells()[2])
+        return out
+
+    mp = pytest.MonkeyPatch()
+    try:
+        mp.setattr(R.RatSlam, "process_frame", slipped)
+        res = run_ratslam(ds, RatSlamConfig(ratslam=params))
+    finally:
+        mp.undo()
+    return res, np.array(rows)
+
+
+def test_views_pull_a_slipped_z_back(tmp_path_factory):
+    """The claim of the separate z' gate, on a flight: two laps of an 8 m square at 4 m,
+    the packet moved up a cell on z' at the start of the second lap (a slip, as the laps
+    flight's at 357 s). With the z' gate of 1.5 cells the second lap's familiar views
+    inject and bring z' back to its cell (bound: half a cell, the packet's z' is a whole
+    cell or the next); with a z' gate of half a cell (the ablation: a cell's slip shuts
+    the packet out, as the one 2-cell distance did with x', y' error) it stays a cell up."""
+    corners = [(0, 0), (8, 0), (8, 8), (0, 8)] * 2 + [(0, 0)]
+    path = tmp_path_factory.mktemp("slip") / "square.tum"
+    write_tum(path, *_polygon_flight(corners, 4.0))
+    ds = simulate(str(path), seed=0, config=SIM)
+    slip = int(np.searchsorted(ds.t_s, 21.0))
+    runs = {gate: _z_after_a_slip(ds, RatSlamParams(inject_max_z_cells=gate), slip) for gate in (1.5, 0.5)}
+    before = float(np.median(runs[1.5][1][slip - 20:slip]))
+    end = {gate: float(np.median(z[-30:])) - before for gate, (_, z) in runs.items()}
+    print(f"z' after the slip, relative to before: gate 1.5 {end[1.5]:+.2f} cells, gate 0.5 {end[0.5]:+.2f}; "
+          f"injections {runs[1.5][0].metrics['views_injected']} / {runs[0.5][0].metrics['views_injected']}")
+    assert abs(end[1.5]) < 0.5
+    assert abs(end[0.5] - 1.0) < 0.5
