@@ -70,8 +70,15 @@ test-quick: venv
 	@echo "make test-quick: skips the slow SPICE tiles and any test whose tool is missing; make test runs everything"
 	MEMSLAM_REQUIRE_ALL=0 $(PY) -m pytest -q -n $(PYTEST_WORKERS) --dist loadfile -m 'not slow'
 
-figures report: venv
+figures: venv
 	$(VENV)/bin/hwsim figures --out reports/figures --force
+
+# reports/REPORT.md and reports/report/: the paper's figures and tables beside memslam's, energy
+# and speed (benchmarks/make_report.py). RUNS repeated runs of T3 and T4 (100: the full report,
+# about 2 hours on 2 cores); the runs are kept in build/report/ and a killed report resumes
+RUNS ?= 100
+report: venv
+	$(PY) benchmarks/make_report.py --runs $(RUNS)
 
 bench: venv
 	$(PY) benchmarks/bench_neuron.py   # and Brian2 (benchmarks/.brian2-venv): 20 min with other jobs on the cores
