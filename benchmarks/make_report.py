@@ -133,7 +133,8 @@ class Runner:
 
     def skipped(self, shown_args: Sequence[str], what: str) -> None:
         shown = self._shown(shown_args)
-        self.log.append((shown, self._times().get(shown, math.nan), what + " (kept from an earlier, killed report)"))
+        self.log.append((shown, self._times().get(shown, math.nan),
+                         what + " (kept: made by an earlier run of the report in this work folder)"))
 
 
 def _git(*args: str) -> str:
@@ -150,8 +151,8 @@ def commit_label() -> str:
     return head + ("-dirty" if dirty else "")
 
 
-def short_flights(work: Path, seconds: float) -> dict[str, str]:
-    """The first ``seconds`` of T1-T6 as TUM files (the pipeline test's flights)."""
+def short_flights(work: Path, seconds: float, names: Sequence[str] = FLIGHTS) -> dict[str, str]:
+    """The first ``seconds`` of the flights ``names`` as TUM files (the pipeline test's flights)."""
     import numpy as np
 
     from slam.trajectories import builtin_trajectory, write_tum
@@ -159,7 +160,7 @@ def short_flights(work: Path, seconds: float) -> dict[str, str]:
     out = {}
     folder = work / "short-flights"
     folder.mkdir(parents=True, exist_ok=True)
-    for name in FLIGHTS:
+    for name in names:
         tr = builtin_trajectory(name)
         t = np.arange(0.0, min(seconds, tr.duration_s) + 1e-9, 0.02)
         s = tr.state(t)
@@ -206,6 +207,14 @@ def step_device(r: Runner, work: Path, quick: bool) -> dict[str, Any]:
         r.run("hwsim", fig_args, "Figs. 2a, 2b, 4 (SPICE under behavioural)")
     summary = next(ln for ln in text.splitlines() if " passed, " in ln)
     return {"rows": parse_validate(text), "summary": summary.strip(), "figures": figs}
+
+
+def step_warm_up(r: Runner, work: Path) -> None:
+    """A 2-s flight first: numba compiles the kernels (or loads its cache) here, so that the
+    wall time and real-time factor of each flight below are the loop's alone."""
+    (tum,) = short_flights(work, 2.0, names=("T1",)).values()
+    r.run("slam", ["run", "--trajectory", tum, "--seed", "0", "--out", work / "warm-up", "--force", "--no-plot",
+                   "--no-progress"], "a 2-s warm-up flight (numba compiles or loads its kernels)")
 
 
 def step_flights(r: Runner, work: Path, traj: dict[str, str]) -> dict[str, dict]:
@@ -475,8 +484,8 @@ def section_speed(flights: dict, energy: dict) -> list[str]:
     updates = sum(n["n_neurons"] * n["steps"] for n in counters["networks"].values())
     wall = m["wall_time_s"]
     out = ["## Speed", "",
-           f"Measured in this report's T1 run (both networks, the whole loop; wall time {wall:.1f} s on this machine, "
-           "with the report's other commands on the other cores):", ""]
+           f"Measured in this report's T1 run (both networks, the whole loop, after the warm-up flight; wall time "
+           f"{wall:.1f} s on this machine, the report's commands one at a time):", ""]
     out += _md_table(["quantity", "value"],
                      [["real-time factor (flight s per wall s)", m["real_time_factor"]],
                       ["neuron-updates per wall second", updates / wall],
@@ -501,6 +510,7 @@ def build(args: argparse.Namespace) -> Path:
     traj = short_flights(work, args.short_s) if short else {n: n for n in FLIGHTS}
 
     dev = step_device(r, work, quick=short)
+    step_warm_up(r, work)
     flights = step_flights(r, work, traj)
     energy = step_energy(r, work, flights)
     compare = step_compare(r, work, traj)
@@ -517,9 +527,9 @@ def build(args: argparse.Namespace) -> Path:
     cmd = "make report" + ("" if args.runs == 100 and not short else f" RUNS={args.runs}")
     if short:
         cmd = shlex.join(["python", "benchmarks/make_report.py", *sys.argv[1:]])
-    kept = [w for _, w, what in r.log if "killed" in what and math.isfinite(w)]
-    took = f"in {total_s / 60:.1f} min" + (f" (and {sum(kept) / 60:.1f} min of steps kept from a killed report)"
-                                           if kept else "")
+    kept = [w for _, w, what in r.log if "kept:" in what and math.isfinite(w)]
+    took = f"in {total_s / 60:.1f} min" + (f" (and {sum(kept) / 60:.1f} min of steps kept from an earlier "
+                                           "run in the same work folder)" if kept else "")
     head = ["# memslam: the reproduction report", "",
             f"Made by `{cmd}` at commit `{label}` on {now}, {took} on {os.cpu_count()} cores "
             f"({args.workers} Dask workers for the repeated runs). Repeated runs: {args.runs} per flight"
