@@ -119,8 +119,11 @@ class Runner:
         if p.returncode != 0:
             last = (p.stderr.strip().splitlines() or ["(no message)"])[-1] if p.stderr else "its message is above"
             raise ReportError(f"`{shown}` failed (exit {p.returncode}): {last}")
-        self.log.append((shown, wall, what))
-        self._times()[shown] = wall
+        # a resumable command (slam stats, slam sweep) run again adds to the time of its earlier
+        # finished runs (a killed one records nothing: its finished runs' time is not counted)
+        earlier = self._times().get(shown, 0.0) if tool == "slam" and args[0] in ("stats", "sweep") else 0.0
+        self.log.append((shown, earlier + wall, what))
+        self._times()[shown] = earlier + wall
         atomic_write_text(self.work / "wall_times.json", json.dumps(self._times(), indent=1))
         return p.stdout if capture else ""
 
@@ -527,9 +530,9 @@ def build(args: argparse.Namespace) -> Path:
     cmd = "make report" + ("" if args.runs == 100 and not short else f" RUNS={args.runs}")
     if short:
         cmd = shlex.join(["python", "benchmarks/make_report.py", *sys.argv[1:]])
-    kept = [w for _, w, what in r.log if "kept:" in what and math.isfinite(w)]
-    took = f"in {total_s / 60:.1f} min" + (f" (and {sum(kept) / 60:.1f} min of steps kept from an earlier "
-                                           "run in the same work folder)" if kept else "")
+    work_s = sum(w for _, w, _ in r.log if math.isfinite(w))
+    took = f"in {total_s / 60:.1f} min" + (f" ({work_s / 60:.1f} min of commands in all, with those of an earlier "
+                                           "run in the same work folder)" if work_s > total_s * 1.05 else "")
     head = ["# memslam: the reproduction report", "",
             f"Made by `{cmd}` at commit `{label}` on {now}, {took} on {os.cpu_count()} cores "
             f"({args.workers} Dask workers for the repeated runs). Repeated runs: {args.runs} per flight"

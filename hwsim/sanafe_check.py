@@ -30,7 +30,8 @@ from typing import Any, Iterator, Mapping
 import numpy as np
 
 from .energy import NetworkCounters, RunCounters, energy_report, load_profile
-from .errors import MemslamError, ParameterError
+from .errors import MemslamError
+from .params import check_integer
 
 __all__ = ["run_sanafe_network", "counters_from_sanafe", "sanafe_check"]
 
@@ -62,12 +63,6 @@ def _quiet_stdout() -> Iterator[None]:
         os.close(saved)
 
 
-def _check_int(v: Any, name: str, lo: int, hi: int) -> int:
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not lo <= v <= hi:
-        raise ParameterError(f"{name}: expected an integer in {lo}..{hi}, got {v!r}")
-    return int(v)
-
-
 def run_sanafe_network(n_inputs: int = 128, n_outputs: int = 128, timesteps: int = 100,
                        seed: int = 0) -> dict[str, Any]:
     """Run a two-layer LIF network on SANA-FE's bundled Loihi; its energies (J) and event counts.
@@ -77,9 +72,9 @@ def run_sanafe_network(n_inputs: int = 128, n_outputs: int = 128, timesteps: int
     output neurons (weights uniform in [0, 0.1), leak 0.9, threshold 2). At most 1024
     neurons per layer: one Loihi core each.
     """
-    n_inputs = _check_int(n_inputs, "n_inputs", 1, 1024)
-    n_outputs = _check_int(n_outputs, "n_outputs", 1, 1024)
-    timesteps = _check_int(timesteps, "timesteps", 1, 100_000)
+    n_inputs = check_integer(n_inputs, "n_inputs", minimum=1, maximum=1024)
+    n_outputs = check_integer(n_outputs, "n_outputs", minimum=1, maximum=1024)
+    timesteps = check_integer(timesteps, "timesteps", minimum=1, maximum=100_000)
     sanafe, sf = _import_sanafe()
     rng = np.random.default_rng(seed)
     arch = sanafe.load_loihi()
