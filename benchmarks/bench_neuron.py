@@ -5,9 +5,9 @@
 
 A 30x30x36 pose-cell population (32,400 cells) at dt = 1 ms with a constant 1.5 uA drive
 (every cell spikes about every 26 steps, so the reset path is exercised). Target: >= 1e9
-neuron-updates/s on 2 cores. memslam: the numba kernels of the three integrators
-("incremental", the default; "exact"; "euler") with 2 threads and with 1, and the numpy
-reference.
+neuron-updates/s on 2 cores. memslam: the numba kernels of the four integrators
+("series", the default; "incremental"; "exact"; "euler") with 2 threads and with 1, and
+the numpy reference.
 
 The peer: Brian2's C++ standalone device on the same equations, size, dt, steps and
 stimulus (benchmarks/brian2_neuron.py, run by Brian2's own interpreter in
@@ -15,7 +15,8 @@ benchmarks/.brian2-venv, made here or by ``make brian2-venv`` from
 benchmarks/brian2-requirements.txt; it needs g++, which ``make system`` installs).
 Brian2's forward Euler is memslam's "euler" rule; memslam's "incremental" and "exact"
 rules are written in Brian2's abstract code (no Brian2 integrator resets inside a step),
-see brian2_neuron.py. Each pair is timed interleaved, repeat by repeat (the machine is
+see brian2_neuron.py. "series" computes the exact model (spike times within 1e-13 s of
+"exact"'s), so its peer is Brian2 running the exact rule. Each pair is timed interleaved, repeat by repeat (the machine is
 shared), Brian2 by its own clock of the simulation loop (compilation and start-up
 excluded), memslam by the wall time of ``steps`` calls of ``step`` and of the same kernels
 with all steps in one compiled call (no Python between steps, as in Brian2's loop). The
@@ -55,7 +56,11 @@ from hwsim.kernels import INCREMENTAL_D_MAX
 HERE = Path(__file__).resolve().parent
 DRIVE_A = 1.5e-6
 SPREAD_A = (1.0e-6, 3.0e-6)   # the agreement run's currents, across the population
-METHODS = ("incremental", "exact", "euler")
+BRIAN2_METHODS = ("incremental", "exact", "euler")   # written in Brian2 (brian2_neuron.py)
+METHODS = ("series",) + BRIAN2_METHODS
+# each memslam integrator's Brian2 peer: "series" computes the same model as "exact" (the
+# same spikes, to 1e-13 s), so its peer is Brian2 running the exact rule
+PEER = {"series": "exact", "incremental": "incremental", "exact": "exact", "euler": "euler"}
 BRIAN2_VENV = HERE / ".brian2-venv"
 BRIAN2_REQUIREMENTS = HERE / "brian2-requirements.txt"
 BRIAN2_STAMP = BRIAN2_VENV / ".installed"   # holds the requirements it was made from
@@ -103,14 +108,18 @@ def _steps_compiled(st, current, cst, steps, method):
     for _ in range(steps):
         if n <= kernels.SERIAL_MAX_CELLS:  # as MLIFPopulation.step chooses
             if method == 0:
-                kernels.incremental_block(st, current, cst, 0, n, False)
+                kernels.series_block(st, current, cst, 0, n, False)
             elif method == 1:
+                kernels.incremental_block(st, current, cst, 0, n, False)
+            elif method == 2:
                 kernels.exact_block(st, current, cst, 0, n, False)
             else:
                 kernels.euler_block(st, current, cst, 0, n, False)
         elif method == 0:
-            kernels.incremental_step(st, current, cst, False)
+            kernels.series_step(st, current, cst, False)
         elif method == 1:
+            kernels.incremental_step(st, current, cst, False)
+        elif method == 2:
             kernels.exact_step(st, current, cst, False)
         else:
             kernels.euler_step(st, current, cst, False)
@@ -181,7 +190,7 @@ def model_constants(drive_a: float) -> dict:
 def brian2_build(python: Path, work: Path, n: int, steps: int, threads, currents: np.ndarray) -> dict:
     """Compile the Brian2 projects (and run each once: counts, agreement spikes)."""
     np.save(work / "currents.npy", currents)
-    cfg = dict(n=n, steps=steps, repeats=1, threads=list(threads), models=list(METHODS),
+    cfg = dict(n=n, steps=steps, repeats=1, threads=list(threads), models=list(BRIAN2_METHODS),
                params=model_constants(DRIVE_A), currents_file=str(work / "currents.npy"))
     (work / "config.json").write_text(json.dumps(cfg))
     subprocess.run([str(python), str(HERE / "brian2_neuron.py"), str(work / "config.json"), str(work)], check=True)
@@ -275,7 +284,7 @@ def main() -> None:
                     mem[m, t].append(time_population(*pops[m], args.steps, t))
                     fused[m, t].append(time_compiled(*pops[m], args.steps, t))
                     if b2 is not None:
-                        bri[m, t].append(n * args.steps / brian2_time(work / f"build-{m}-{t}t"))
+                        bri[m, t].append(n * args.steps / brian2_time(work / f"build-{PEER[m]}-{t}t"))
         numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
         print(f"best of {args.repeats} (the least disturbed by other jobs; medians in the JSON). memslam: "
               "MLIFPopulation.step per step, and [the same kernels, all steps in one compiled call]; "
@@ -296,7 +305,9 @@ def main() -> None:
                                brian2_repeats=bri[m, t], ratio_memslam_to_brian2=rate / peer,
                                ratio_compiled_loop_to_brian2=loop / peer,
                                ratio_memslam_to_brian2_medians=row["median_updates_per_s"] / peer_med)
-                    line += f"   Brian2 {peer:9.3e}   memslam/Brian2 {rate / peer:5.2f} [{loop / peer:5.2f}]"
+                    row.update(brian2_peer=PEER[m])
+                    line += (f"   Brian2 {PEER[m]:11s} {peer:9.3e}   memslam/Brian2 {rate / peer:5.2f} "
+                             f"[{loop / peer:5.2f}]")
                 rows.append(row)
                 print(line, flush=True)
         for m in METHODS:  # the numpy reference, fewer steps
@@ -312,13 +323,13 @@ def main() -> None:
             for m in METHODS:
                 _, _, counts = memslam_spikes(shape, m, np.full(shape, DRIVE_A), args.steps)
                 for t in threads:
-                    r = compare_counts(counts, np.load(work / f"counts-{m}-{t}t.npy"))
+                    r = compare_counts(counts, np.load(work / f"counts-{PEER[m]}-{t}t.npy"))
                     agreement[f"{m}, 1.5 uA, {t} thread(s)"] = r
                     print(agreement_line(f"spikes {m} 1.5 uA {t}t", r), flush=True)
                 i_a, s_a, _ = memslam_spikes(shape, m, spread, args.steps)
-                z = np.load(work / f"spikes-{m}.npz")
+                z = np.load(work / f"spikes-{PEER[m]}.npz")
                 r = compare_trains(i_a, s_a, z["i"], z["step"], n)
-                extra = next(a for a in b2["agreement"] if a["model"] == m)
+                extra = next(a for a in b2["agreement"] if a["model"] == PEER[m])
                 r.update(brian2_flagged_not_crossed=extra["flagged"] - extra["crossed"],
                          brian2_would_spike_twice=extra["twice"],
                          brian2_crossed_equals_spikes=extra["crossed"] == extra["spikes"])

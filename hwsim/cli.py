@@ -223,7 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
     _force(q, "cell counts file")
     q.set_defaults(func=cmd_rtl_synth)
 
-    from .neuron import METHODS
+    from .fmu import FMU_METHODS as METHODS
 
     p = sub.add_parser("fmu", help="the MLIF tile as an FMI 2.0 co-simulation FMU")
     fsub = p.add_subparsers(dest="fmu_command", metavar="SUBCOMMAND", required=True)

@@ -56,7 +56,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .errors import FMUError, MemslamError, ParameterError, StimulusError
 from .io import atomic_path
-from .neuron import METHODS, StepEnergy
+from .neuron import StepEnergy
 from .params import MemristorParams, NeuronParams
 
 __all__ = ["build_fmu", "BuildResult", "find_toolchain", "Toolchain", "load_fmu", "TileFMU", "FMUPopulation",
@@ -71,6 +71,8 @@ MAX_NEURONS = 16384
 DEFAULT_TILE_NEURONS = 4096
 
 METHOD_CODES = {"incremental": 1, "exact": 2, "euler": 3}
+# the integrators the FMU's C code has (hwsim.neuron.METHODS less "series", which it does not)
+FMU_METHODS = tuple(METHOD_CODES)
 RESET_CODES = {"paper": 1, "alternating": 2}
 
 
@@ -190,8 +192,8 @@ def _check_neurons(n_neurons) -> int:
 
 
 def _check_method(method: str) -> str:
-    if method not in METHODS:
-        raise ParameterError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
+    if method not in FMU_METHODS:
+        raise ParameterError(f"unknown method {method!r} (choose from {', '.join(FMU_METHODS)})")
     return method
 
 
@@ -724,8 +726,8 @@ class FMUPopulation:
             raise ParameterError(f"FMUPopulation: shape must be positive, got {self.shape}")
         self.neuron = neuron if neuron is not None else NeuronParams()
         self.memristor = memristor if memristor is not None else MemristorParams()
-        if method not in METHODS:
-            raise ParameterError(f"FMUPopulation: unknown method {method!r} (choose from {', '.join(METHODS)})")
+        if method not in FMU_METHODS:
+            raise ParameterError(f"FMUPopulation: unknown method {method!r} (choose from {', '.join(FMU_METHODS)})")
         self.method = method
         self.constants = neuron_constants(self.neuron, self.memristor)
         n = int(np.prod(self.shape))

@@ -54,7 +54,8 @@ __all__ = ["NeuronConstants", "NeuronState", "ReadArrays", "neuron_constants", "
            "exact_block", "exact_step", "incremental_block", "incremental_step", "euler_block", "euler_step",
            "clock_flip", "flip_all", "sync_cache", "crossbar_read", "crossbar_read_columns", "crossbar_mark_tiles",
            "crossbar_count_rows", "incremental_cells", "exact_cells", "euler_cells", "exact_batch", "exact_batch_plain",
-           "sum_of", "count_sum", "INCREMENTAL_D_MAX",
+           "sum_of", "count_sum", "INCREMENTAL_D_MAX", "series_block", "series_step", "series_cells",
+           "series_cross", "SERIES_U_MAX", "SERIES_HG_MAX",
            "SERIAL_MAX_CELLS", "V_SNAP_V"]
 
 _OPTS = dict(nogil=True, cache=True, fastmath=False, error_model="numpy")
@@ -545,6 +546,311 @@ def incremental_step(st, current, cst, flip):
     for b in nb.prange(n_blocks):
         lo = b * _BLOCK
         e = incremental_block(st, current, cst, lo, min(n, lo + _BLOCK), flip)
+        acc[b, 0], acc[b, 1], acc[b, 2] = e[0], e[1], e[2]
+    return acc[:, 0].sum(), acc[:, 1].sum(), acc[:, 2].sum()
+
+
+# ---------------------------------------------------------------------------------------
+# the series path: the incremental path's segments with M, 1/M and the decay carried from
+# the cell's last sync, a vectorised pass with unconditional stores, the crossing by series
+# ---------------------------------------------------------------------------------------
+
+# series path (docs/design.md#integrators): a cell is synced (exact path, carried values
+# recomputed) once u = M^2 / M_c^2 - 1 leaves [-SERIES_U_MAX, SERIES_U_MAX]. The series of
+# sqrt(1 + u) and 1/sqrt(1 + u) to u^4 leave 7 u^5 / 256 and 63 u^5 / 256 (6.0e-14 at
+# 3e-3) relative; the decay's exp(-x), x = dt/C (1/M - 1/M_c), to x^4 leaves x^5 / 120 with
+# x <= 11 u / 2 (dt / (M C) <= 11 at R_ON): 1.7e-11. At M0 and 1.5 uA u grows by about
+# 2.3e-5 per step, so a cell that fires every 26 steps is synced every ~130 steps.
+SERIES_U_MAX = 3e-3
+# a crossing is taken by series when dt / (M C) <= SERIES_HG_MAX (M >= 3.7 kohm at the
+# paper's C): ln q = 2 atanh(z) to z^11 with z <= tanh(0.3 / 2) = 0.149 leaves
+# z^12 / (13 (1 - z^2)) (9.3e-12) relative, and -expm1(-y) to y^10 with y <= 0.3 leaves
+# y^10 / 11! (1.5e-13) relative
+SERIES_HG_MAX = 0.3
+
+
+@nb.njit(inline="always", **_FAST)
+def _sqrt_series(s, m_c, g_c):
+    """(u, M, 1/M) for M^2 = s (eq. 11 inside its bounds), by series about the carried
+    M_c = 1 / g_c: u = s / M_c^2 - 1, sqrt(1 + u) and 1 / sqrt(1 + u) to u^4."""
+    u = s * (g_c * g_c) - 1.0
+    m = m_c * (1.0 + u * (0.5 + u * (-0.125 + u * (0.0625 - u * 0.0390625))))
+    g = g_c * (1.0 + u * (-0.5 + u * (0.375 + u * (-0.3125 + u * 0.2734375))))
+    return u, m, g
+
+
+@nb.njit(inline="always", **_FAST)
+def _series_update(vv, pp, ii, m_c, g_c, e_c, pol, dt, c_f, v_th, a_c, m02, k2, ron2, roff2):
+    """One cell's series step: (v, phi, flag, source J, 2/C x stored-energy change).
+
+    The exact path's arithmetic (exact_cell) with its square roots, divisions and exp
+    replaced by series about the carried values; ``flag``: the cell crosses V_th, sits at
+    a bound of M or is due a sync, and its results are to be discarded. A quiet cell (V = 0,
+    I = 0) comes back unchanged (V_inf = 0, flux 0).
+    """
+    s0 = m02 + k2 * pp                                # M^2 at the step's start (eq. 11)
+    # the exact path's second-order predictor of the flux, h (V + (I M - V) h / (2 M C)),
+    # is h (V + (I - V / M) h / (2 C)): it needs 1/M at the start only, here to second
+    # order in u0 (5 u0^3 / 16 = 8.4e-9 relative at SERIES_U_MAX, on a term of under
+    # dt / (2 M C) of the predicted flux; measured: spike times within 1e-13 s of exact's)
+    u0 = s0 * (g_c * g_c) - 1.0
+    g_s = g_c * (1.0 + u0 * (-0.5 + u0 * 0.375))
+    s_mid = m02 + k2 * (pp + 0.5 * pol * (dt * (vv + 0.5 * (ii - vv * g_s) * a_c)))
+    u, m1, g1 = _sqrt_series(s_mid, m_c, g_c)
+    x = a_c * (g1 - g_c)                              # e = e_c exp(-x)
+    e1 = e_c * (1.0 - x * (1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (1.0 / 24.0)))))
+    vinf = ii * m1
+    av = vv - vinf
+    v_end = vinf + av * e1
+    flux = vinf * dt + av * (m1 * c_f) * (1.0 - e1)  # int V dt over the step
+    s_lo = min(s0, s_mid)
+    s_hi = max(s0, s_mid)
+    flag = (max(v_end, vv) >= v_th) | (abs(u) > SERIES_U_MAX) | (s_lo <= ron2) | (s_hi >= roff2)
+    snap = (ii == 0.0) & (abs(v_end) < V_SNAP_V)
+    v_out = 0.0 if snap else v_end
+    src = 0.0 if flag else ii * flux
+    cap = 0.0 if flag else v_out * v_out - vv * vv
+    return v_out, pp + pol * flux, flag, src, cap
+
+
+@nb.njit(inline="always", **_FAST)
+def _expm1_neg_series(y):
+    """1 - exp(-y) to y^10, Horner (0 <= y <= SERIES_HG_MAX)."""
+    return y * (1.0 - y * (1.0 / 2.0) * (1.0 - y * (1.0 / 3.0) * (1.0 - y * (1.0 / 4.0) * (1.0 - y * (1.0 / 5.0) * (
+        1.0 - y * (1.0 / 6.0) * (1.0 - y * (1.0 / 7.0) * (1.0 - y * (1.0 / 8.0) * (1.0 - y * (1.0 / 9.0) * (
+            1.0 - y * (1.0 / 10.0))))))))))
+
+
+@nb.njit(inline="always", **_FAST)
+def _ln_series(z):
+    """ln q = 2 atanh(z), z = (q - 1) / (q + 1), to z^11 (0 <= z <= tanh(SERIES_HG_MAX / 2))."""
+    z2 = z * z
+    return 2.0 * z * (1.0 + z2 * (1.0 / 3.0 + z2 * (1.0 / 5.0 + z2 * (1.0 / 7.0 + z2 * (1.0 / 9.0 + z2 * (1.0 / 11.0))))))
+
+
+@nb.njit(inline="always", **_FAST)
+def _series_segment_m(pp, vv, ii, h, pol, m_c, g_c, c_f, m02, k2, ron2, roff2):
+    """M and 1/M at the predicted midpoint flux of a segment of ``h`` from (V, phi), as
+    exact_cell places them, by series (the predictor as in :func:`_series_update`); ok =
+    False where a bound or the series' range is left."""
+    s0 = m02 + k2 * pp
+    u0 = s0 * (g_c * g_c) - 1.0
+    g_s = g_c * (1.0 + u0 * (-0.5 + u0 * 0.375))
+    s = m02 + k2 * (pp + 0.5 * pol * (h * (vv + 0.5 * (ii - vv * g_s) * h / c_f)))
+    u, m, g = _sqrt_series(s, m_c, g_c)
+    ok = (abs(u) <= SERIES_U_MAX) & (min(s0, s) > ron2) & (max(s0, s) < roff2)
+    return ok, m, g
+
+
+@nb.njit(inline="always", **_FAST)
+def _series_cross_lane(vv, pp, pol, ii, m_c, g_c, dt, c_f, v_th, v_reset, m02, k2, ron2, roff2, flip_on_spike):
+    """:func:`series_cross` without branches (every quantity computed, ``ok`` says whether
+    to use them), so that a loop over many cells vectorises."""
+    ok, m, g = _series_segment_m(pp, vv, ii, dt, pol, m_c, g_c, c_f, m02, k2, ron2, roff2)
+    tau = m * c_f
+    vinf = ii * m
+    a = vv - vinf
+    # the crossing: exp(-t/tau) = (V_inf - V_th) / (V_inf - V) = 1 / q, ln q = 2 atanh(z)
+    den = 2.0 * vinf - vv - v_th
+    ok = ok & (dt * g <= SERIES_HG_MAX * c_f) & (vv < v_th) & (vinf > v_th) & (den > 0.0)
+    den = den if ok else 1.0
+    h = tau * _ln_series((v_th - vv) / den)
+    ok = ok & (h <= dt)      # the end-of-step test said crossing; the log must agree
+    h = h if ok else 0.0
+    ome = (v_th - vv) / (vinf - vv if ok else 1.0)   # 1 - exp(-h / tau) at the crossing
+    flux = vinf * h + a * tau * ome
+    mem = (vinf * vinf * h + 2.0 * vinf * a * tau * ome + 0.5 * a * a * tau * (ome * (2.0 - ome))) * g
+    src = ii * flux
+    pp = pp + pol * flux
+    pol = pol * flip_on_spike                 # the alternating reset's H-bridge flips
+    h_left = dt - h
+    ok2, m2, g2 = _series_segment_m(pp, v_reset, ii, h_left, pol, m_c, g_c, c_f, m02, k2, ron2, roff2)
+    tau2 = m2 * c_f
+    vinf2 = ii * m2
+    a2 = v_reset - vinf2
+    o = _expm1_neg_series(h_left * g2 / c_f)
+    v_end = vinf2 + a2 * (1.0 - o)
+    ok = ok & ok2 & (v_end < v_th)            # no second crossing in the step
+    flux2 = vinf2 * h_left + a2 * tau2 * o
+    mem += (vinf2 * vinf2 * h_left + 2.0 * vinf2 * a2 * tau2 * o + 0.5 * a2 * a2 * tau2 * (o * (2.0 - o))) * g2
+    src += ii * flux2
+    pp = pp + pol * flux2
+    v_end = 0.0 if (ii == 0.0) & (abs(v_end) < V_SNAP_V) else v_end
+    return ok, v_end, pp, pol, h, src, mem
+
+
+@nb.njit(**_FAST)
+def series_cross(vv, pp, pol, ii, m_c, g_c, cst):
+    """One step of a cell that crosses V_th once, by series: exact_cell's two segments (to
+    the crossing with M at the step's predicted midpoint, then from V_reset to the step's
+    end with M at that segment's), the crossing time by ln q = 2 atanh(z) and the second
+    segment's decay by 1 - exp(-y) to y^10.
+
+    Returns (ok, v, phi, polarity, first, source_j, memristor_j, reset_j); ok = False (and
+    the rest meaningless) where the series' ranges are left (dt / (M C) > SERIES_HG_MAX, u
+    beyond SERIES_U_MAX, a bound of M, V >= V_th at the start, a second crossing in the
+    step): the caller then takes the exact path.
+    """
+    m02, k2 = cst.m0_ohm * cst.m0_ohm, 2.0 * cst.k_ohm_per_c
+    ron2, roff2 = cst.r_on_ohm * cst.r_on_ohm, cst.r_off_ohm * cst.r_off_ohm
+    flip_on_spike = -1.0 if cst.alternating else 1.0
+    ok, v1, p1, o1, h, src, mem = _series_cross_lane(vv, pp, pol, ii, m_c, g_c, cst.dt_s, cst.c_f, cst.v_th_v,
+                                                     cst.v_reset_v, m02, k2, ron2, roff2, flip_on_spike)
+    rst = 0.5 * cst.c_f * (cst.v_th_v * cst.v_th_v - cst.v_reset_v * cst.v_reset_v)
+    return ok, v1, p1, o1, h, src, mem, rst
+
+
+# cells per chunk of the series crossings: gathered, stepped in one vectorised loop, scattered
+_XCHUNK = 64
+
+
+@nb.njit(**_FAST)
+def _series_flagged(st, current, cst, flagged, n_flag, old_v, old_p, base, e_src, e_mem, e_rst):
+    """The flagged cells of a series pass (cells base + flagged[:n_flag], their state at the
+    step's start in old_v / old_p at the same positions): the single crossings by series
+    (:func:`_series_cross_lane` over chunks of cells), the rest (and where that declines)
+    by the exact path with a sync. Returns the three energies added to (e_src, e_mem, e_rst)."""
+    dt, c_f, v_th, v_reset = cst.dt_s, cst.c_f, cst.v_th_v, cst.v_reset_v
+    m02, k2 = cst.m0_ohm * cst.m0_ohm, 2.0 * cst.k_ohm_per_c
+    ron2, roff2 = cst.r_on_ohm * cst.r_on_ohm, cst.r_off_ohm * cst.r_off_ohm
+    flip_on_spike = -1.0 if cst.alternating else 1.0
+    rst1 = 0.5 * c_f * (v_th * v_th - v_reset * v_reset)
+    gv, gp, go, gi, gm, gg = (np.empty(_XCHUNK), np.empty(_XCHUNK), np.empty(_XCHUNK), np.empty(_XCHUNK),
+                              np.empty(_XCHUNK), np.empty(_XCHUNK))
+    rv, rp, ro, rh, rs, rm = (np.empty(_XCHUNK), np.empty(_XCHUNK), np.empty(_XCHUNK), np.empty(_XCHUNK),
+                              np.empty(_XCHUNK), np.empty(_XCHUNK))
+    rok = np.empty(_XCHUNK, dtype=np.bool_)
+    n_exact = 0
+    for c0 in range(0, n_flag, _XCHUNK):
+        nc = min(_XCHUNK, n_flag - c0)
+        for q in range(nc):  # gather, and put the start state back
+            jl = flagged[c0 + q]
+            j = base + jl
+            gv[q], gp[q] = old_v[jl], old_p[jl]
+            st.v[j], st.phi[j] = gv[q], gp[q]
+            go[q], gi[q], gm[q], gg[q] = st.polarity[j], current[j], st.m[j], st.g[j]
+        for q in range(nc):
+            ok, v1, p1, o1, h, src, mem = _series_cross_lane(gv[q], gp[q], go[q], gi[q], gm[q], gg[q], dt, c_f, v_th,
+                                                             v_reset, m02, k2, ron2, roff2, flip_on_spike)
+            rok[q], rv[q], rp[q], ro[q], rh[q], rs[q], rm[q] = ok, v1, p1, o1, h, src, mem
+        for q in range(nc):  # scatter, in order
+            j = base + flagged[c0 + q]
+            if rok[q]:
+                st.v[j], st.phi[j], st.polarity[j] = rv[q], rp[q], ro[q]
+                st.count[j] = 1
+                st.first[j] = rh[q]
+                e_src += rs[q]
+                e_mem += rm[q]
+                e_rst += rst1
+            else:
+                flagged[n_exact] = j   # n_exact <= c0 + q: an entry already read
+                n_exact += 1
+    return exact_batch(st, current, cst, flagged, 0, n_exact, True, e_src, e_mem, e_rst)
+
+
+@nb.njit(**_FAST)
+def series_block(st, current, cst, lo, hi, flip):
+    """Series step of cells lo..hi-1 in place; returns (source, memristor, reset) J.
+
+    A vectorised pass over every cell that stores its results unconditionally (a store
+    kept conditional, "V stays V where flagged", costs LLVM the vectorisation: measured
+    half the speed) and the start state beside them; then the flagged cells, listed
+    branch-free, are put back and stepped by :func:`_series_flagged`.
+    """
+    dt, c_f, v_th = cst.dt_s, cst.c_f, cst.v_th_v
+    a_c = cst.dt_over_c
+    m02, k2 = cst.m0_ohm * cst.m0_ohm, 2.0 * cst.k_ohm_per_c
+    ron2, roff2 = cst.r_on_ohm * cst.r_on_ohm, cst.r_off_ohm * cst.r_off_ohm
+    n = hi - lo
+    vs, ps, os_, ms, gs, es = st.v[lo:hi], st.phi[lo:hi], st.polarity[lo:hi], st.m[lo:hi], st.g[lo:hi], st.e[lo:hi]
+    cs, ins = st.count[lo:hi], current[lo:hi]
+    if flip:  # the clock's tick
+        for j in range(n):
+            os_[j] = -os_[j]
+    old_v = np.empty(n)
+    old_p = np.empty(n)
+    e_src = 0.0
+    e_cap = 0.0
+    n_flag = 0
+    for j in range(n):
+        vv, pp = vs[j], ps[j]
+        v1, p1, flag, src, cap = _series_update(vv, pp, ins[j], ms[j], gs[j], es[j], os_[j], dt, c_f, v_th, a_c,
+                                                m02, k2, ron2, roff2)
+        old_v[j] = vv
+        old_p[j] = pp
+        vs[j] = v1
+        ps[j] = p1
+        cs[j] = np.int32(-1) if flag else np.int32(0)
+        n_flag += 1 if flag else 0
+        e_src += src
+        e_cap += cap
+    e_mem = e_src - 0.5 * c_f * e_cap    # the closed form conserves energy
+    if n_flag == 0:
+        return e_src, e_mem, 0.0
+    flagged = np.empty(n_flag + 1, dtype=np.intp)
+    q = 0
+    for j in range(n):  # branch-free: write every index, advance past the flagged ones
+        flagged[min(q, n_flag)] = j
+        q += 1 if cs[j] < 0 else 0
+    return _series_flagged(st, current, cst, flagged, n_flag, old_v, old_p, lo, e_src, e_mem, 0.0)
+
+
+@nb.njit(**_FAST)
+def series_cells(st, current, cst, idx, n):
+    """Series step of the cells idx[:n] (no clock: see :func:`flip_all`), the same arithmetic
+    per cell as :func:`series_block`. Returns (source, memristor, reset) J. ``idx`` is
+    reordered: the cells that took the exact path come first."""
+    dt, c_f, v_th = cst.dt_s, cst.c_f, cst.v_th_v
+    a_c = cst.dt_over_c
+    m02, k2 = cst.m0_ohm * cst.m0_ohm, 2.0 * cst.k_ohm_per_c
+    ron2, roff2 = cst.r_on_ohm * cst.r_on_ohm, cst.r_off_ohm * cst.r_off_ohm
+    v, phi, pol_, mm, gg, ee, cnt = st.v, st.phi, st.polarity, st.m, st.g, st.e, st.count
+    e_inc = 0.0          # sources of the cells that took the vectorisable pass
+    e_cap = 0.0
+    e_src = 0.0          # energies of the crossings by series
+    e_mem = 0.0
+    e_rst = 0.0
+    n_exact = 0
+    for q in range(n):
+        j = idx[q]
+        vv, pp, ii = v[j], phi[j], current[j]
+        if vv == 0.0 and ii == 0.0:  # quiet: stays as it is
+            cnt[j] = 0
+            continue
+        v1, p1, flag, src, cap = _series_update(vv, pp, ii, mm[j], gg[j], ee[j], pol_[j], dt, c_f, v_th, a_c,
+                                                m02, k2, ron2, roff2)
+        if not flag:
+            v[j], phi[j] = v1, p1
+            cnt[j] = 0
+            e_inc += src
+            e_cap += cap
+            continue
+        ok, v1, p1, o1, fst, s1, m1, r1 = series_cross(vv, pp, pol_[j], ii, mm[j], gg[j], cst)
+        if ok:
+            v[j], phi[j], pol_[j] = v1, p1, o1
+            cnt[j] = 1
+            st.first[j] = fst
+            e_src += s1
+            e_mem += m1
+            e_rst += r1
+        else:
+            idx[q] = idx[n_exact]   # keep the exact path's cells at the front
+            idx[n_exact] = j
+            n_exact += 1
+    e_src += e_inc
+    e_mem += e_inc - 0.5 * c_f * e_cap
+    return exact_batch(st, current, cst, idx, 0, n_exact, True, e_src, e_mem, e_rst)
+
+
+@nb.njit(parallel=True, **_FAST)
+def series_step(st, current, cst, flip):
+    """Series step of every cell, blocks in parallel; returns the three energies (J)."""
+    n = st.v.size
+    n_blocks = (n + _BLOCK - 1) // _BLOCK
+    acc = np.zeros((n_blocks, 3))
+    for b in nb.prange(n_blocks):
+        lo = b * _BLOCK
+        e = series_block(st, current, cst, lo, min(n, lo + _BLOCK), flip)
         acc[b, 0], acc[b, 1], acc[b, 2] = e[0], e[1], e[2]
     return acc[:, 0].sum(), acc[:, 1].sum(), acc[:, 2].sum()
 

@@ -15,13 +15,19 @@ the memristor's orientation in an H-bridge (dphi/dt = s V, s = -1/+1) at every r
 at every tick of a slow clock: the membrane sees the same M, and successive intervals
 drive the device back and forth (docs/design.md#alternating-reset).
 
-Three integrators (docs/design.md#integrators):
+Four integrators (docs/design.md#integrators):
 
-``"incremental"`` (the default)
-    the exact segments below, with M, 1/M and exp(-dt/(M C)) carried from step to step
-    and corrected by multiplications only; cells that spike or whose
-    corrections would be inaccurate take the exact path. Agrees with ``"exact"`` to
-    rounding, stable for every M in [R_ON, R_OFF].
+``"series"`` (the default)
+    the exact segments below, with M, 1/M and exp(-dt/(M C)) carried from the cell's last
+    sync and corrected by series (multiplications only) in a vectorised pass; a single
+    threshold crossing also by series (the crossing time by ln q = 2 atanh z), cells at a
+    bound of M or far from their carried values by the exact path, which syncs them.
+    Agrees with ``"exact"`` to about 1e-13 s in spike times; stable for every M in
+    [R_ON, R_OFF].
+``"incremental"``
+    the same segments with the carried values updated every step (Newton steps); every
+    crossing takes the exact path. Agrees with ``"exact"`` to about 4e-9 s; the tile FMU
+    (hwsim.fmu) implements this one.
 ``"exact"``
     accurate within a step: with M frozen over a segment the membrane relaxes
     exponentially towards I M with tau = M C, solved in closed form, as are the flux
@@ -68,7 +74,7 @@ from .params import MemristorParams, NeuronParams
 __all__ = ["MLIFPopulation", "NeuronTrace", "StepEnergy", "simulate_neuron", "METHODS", "BACKENDS",
            "euler_stable_m_ohm"]
 
-METHODS = ("incremental", "exact", "euler")
+METHODS = ("series", "incremental", "exact", "euler")
 BACKENDS = ("numpy", "numba")
 
 
@@ -233,6 +239,111 @@ def _incremental_numpy(st, i_a, npar: NeuronParams, mpar: MemristorParams, spike
     return e_src, e_mem, e_rst
 
 
+def _sqrt_series_numpy(s, m_c, g_c):
+    """(u, M, 1/M) by series about the carried M (hwsim.kernels._sqrt_series)."""
+    u = s * (g_c * g_c) - 1.0
+    m = m_c * (1.0 + u * (0.5 + u * (-0.125 + u * (0.0625 - u * 0.0390625))))
+    g = g_c * (1.0 + u * (-0.5 + u * (0.375 + u * (-0.3125 + u * 0.2734375))))
+    return u, m, g
+
+
+def _series_m_numpy(pp, vv, ii, h, pol, m_c, g_c, c, m02, k2, ron2, roff2, u_max):
+    """(ok, M, 1/M) at a segment's predicted midpoint flux (hwsim.kernels._series_segment_m)."""
+    s0 = m02 + k2 * pp
+    u0 = s0 * (g_c * g_c) - 1.0
+    g_s = g_c * (1.0 + u0 * (-0.5 + u0 * 0.375))   # 1/M at the start, second order in u0
+    s = m02 + k2 * (pp + 0.5 * pol * (h * (vv + 0.5 * (ii - vv * g_s) * h / c)))
+    u, m, g = _sqrt_series_numpy(s, m_c, g_c)
+    ok = (np.abs(u) <= u_max) & (np.minimum(s0, s) > ron2) & (np.maximum(s0, s) < roff2)
+    return ok, m, g
+
+
+def _series_numpy(st, i_a, npar: NeuronParams, mpar: MemristorParams, spike_log=None):
+    """Series step (hwsim.kernels.series_block in numpy). Returns the energies (J)."""
+    from .kernels import SERIES_HG_MAX, SERIES_U_MAX, V_SNAP_V
+
+    dt, c, v_th, v_reset = npar.dt_s, npar.c_f, npar.v_th_v, npar.v_reset_v
+    a_c = dt / c
+    m02, k2 = mpar.m0_ohm**2, 2.0 * mpar.k_ohm_per_c
+    ron2, roff2 = mpar.r_on_ohm**2, mpar.r_off_ohm**2
+    vv, pp, ii, m_c, g_c, e_c, pol = st.v.copy(), st.phi.copy(), i_a, st.m, st.g, st.e, st.polarity.copy()
+    # the vectorised pass (eq. 1 over the step, M at the predicted midpoint, by series)
+    s0 = m02 + k2 * pp
+    u0 = s0 * (g_c * g_c) - 1.0
+    g_s = g_c * (1.0 + u0 * (-0.5 + u0 * 0.375))   # 1/M at the start, second order in u0
+    s_mid = m02 + k2 * (pp + 0.5 * pol * (dt * (vv + 0.5 * (ii - vv * g_s) * a_c)))
+    u, m1, g1 = _sqrt_series_numpy(s_mid, m_c, g_c)
+    x = a_c * (g1 - g_c)
+    e1 = e_c * (1.0 - x * (1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (1.0 / 24.0)))))
+    vinf = ii * m1
+    av = vv - vinf
+    v_end = vinf + av * e1
+    flux = vinf * dt + av * (m1 * c) * (1.0 - e1)
+    flag = ((np.maximum(v_end, vv) >= v_th) | (np.abs(u) > SERIES_U_MAX) | (np.minimum(s0, s_mid) <= ron2)
+            | (np.maximum(s0, s_mid) >= roff2))
+    v_end = np.where((ii == 0.0) & (np.abs(v_end) < V_SNAP_V), 0.0, v_end)
+    ok = ~flag
+    e_src = float(np.sum(np.where(ok, ii * flux, 0.0)))
+    e_mem = e_src - 0.5 * c * float(np.sum(np.where(ok, v_end * v_end - vv * vv, 0.0)))  # energy balance
+    st.v[ok], st.phi[ok] = v_end[ok], pp[ok] + pol[ok] * flux[ok]
+    st.count[ok] = 0
+    # the flagged cells: a single crossing by series (hwsim.kernels.series_cross)
+    fl = np.flatnonzero(flag)
+    f_v, f_p, f_i, f_o, f_m, f_g = vv[fl], pp[fl], ii[fl], pol[fl], m_c[fl], g_c[fl]
+    okc, m, g = _series_m_numpy(f_p, f_v, f_i, dt, f_o, f_m, f_g, c, m02, k2, ron2, roff2, SERIES_U_MAX)
+    tau, vi = m * c, f_i * m
+    den = 2.0 * vi - f_v - v_th
+    okc &= (dt * g / c <= SERIES_HG_MAX) & (f_v < v_th) & (vi > v_th) & (den > 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = np.where(okc, (v_th - f_v) / np.where(okc, den, 1.0), 0.0)
+        z2 = z * z
+        h = tau * 2.0 * z * (1.0 + z2 * (1.0 / 3.0 + z2 * (1.0 / 5.0 + z2 * (1.0 / 7.0 + z2 * (1.0 / 9.0 + z2 / 11.0)))))
+        okc &= h <= dt
+        ome = np.where(okc, (v_th - f_v) / np.where(okc, vi - f_v, 1.0), 0.0)
+    a = f_v - vi
+    flux1 = vi * h + a * tau * ome
+    mem = (vi * vi * h + 2.0 * vi * a * tau * ome + 0.5 * a * a * tau * ome * (2.0 - ome)) * g
+    src = f_i * flux1
+    p1 = f_p + f_o * flux1
+    o1 = -f_o if npar.reset == "alternating" else f_o
+    h_left = dt - h
+    ok2, m2, g2 = _series_m_numpy(p1, np.full_like(p1, v_reset), f_i, h_left, o1, f_m, f_g, c, m02, k2, ron2, roff2,
+                                  SERIES_U_MAX)
+    rest = h_left > 0.0
+    okc &= ok2 | ~rest
+    y = h_left * g2 / c
+    o = y * (1 - y / 2 * (1 - y / 3 * (1 - y / 4 * (1 - y / 5 * (1 - y / 6 * (1 - y / 7 * (1 - y / 8 * (
+        1 - y / 9 * (1 - y / 10)))))))))
+    vi2 = f_i * m2
+    a2 = v_reset - vi2
+    v2 = vi2 + a2 * (1.0 - o)
+    okc &= ~rest | (v2 < v_th)
+    flux2 = np.where(rest, vi2 * h_left + a2 * (m2 * c) * o, 0.0)
+    mem = mem + np.where(rest, (vi2 * vi2 * h_left + 2.0 * vi2 * a2 * (m2 * c) * o
+                                + 0.5 * a2 * a2 * (m2 * c) * o * (2.0 - o)) * g2, 0.0)
+    src = src + f_i * flux2
+    v2 = np.where(rest, v2, v_reset)
+    v2 = np.where((f_i == 0.0) & (np.abs(v2) < V_SNAP_V), 0.0, v2)
+    done = fl[okc]
+    st.v[done], st.phi[done], st.polarity[done] = v2[okc], (p1 + o1 * flux2)[okc], o1[okc]
+    st.count[done] = 1
+    st.first[done] = h[okc]
+    if spike_log is not None:
+        spike_log.extend(zip(done.tolist(), h[okc].tolist()))
+    e_src += float(np.sum(src[okc]))
+    e_mem += float(np.sum(mem[okc]))
+    e_rst = 0.5 * c * (v_th**2 - v_reset**2) * done.size
+    # the rest by the exact path, then synced
+    ex = fl[~okc]
+    if ex.size:
+        src, mem, rst = _exact_numpy(st, i_a, npar, mpar, ex, spike_log)
+        e_src += src
+        e_mem += mem
+        e_rst += rst
+        _sync_numpy(st, npar, mpar, ex)
+    return e_src, e_mem, e_rst
+
+
 def _euler_numpy(st, i_a, npar: NeuronParams, mpar: MemristorParams, spike_log=None):
     """One forward-Euler step, eq. (2); spikes at the end of the step. Returns the energies
     (J) and the smallest M of the step."""
@@ -259,7 +370,8 @@ def _euler_numpy(st, i_a, npar: NeuronParams, mpar: MemristorParams, spike_log=N
     return e_src, e_mem, e_rst, float(active.min()) if active.size else math.inf
 
 
-_NUMPY_KERNELS = {"exact": _exact_numpy, "incremental": _incremental_numpy, "euler": _euler_numpy}
+_NUMPY_KERNELS = {"exact": _exact_numpy, "incremental": _incremental_numpy, "euler": _euler_numpy,
+                  "series": _series_numpy}
 
 
 class MLIFPopulation:
@@ -271,7 +383,7 @@ class MLIFPopulation:
         Shape of the state arrays (e.g. ``(30, 30, 36)`` for a pose-cell network).
     neuron, memristor : parameter dataclasses; the paper's defaults when omitted
         (``neuron.reset`` chooses the paper's reset or the alternating one).
-    method : ``"incremental"`` (default), ``"exact"`` or ``"euler"`` (eq. 2).
+    method : ``"series"`` (default), ``"incremental"``, ``"exact"`` or ``"euler"`` (eq. 2).
     backend : ``"numba"`` (default) or ``"numpy"`` (reference).
 
     Attributes
@@ -288,7 +400,7 @@ class MLIFPopulation:
     """
 
     def __init__(self, shape: int | Sequence[int], neuron: NeuronParams | None = None,
-                 memristor: MemristorParams | None = None, method: str = "incremental",
+                 memristor: MemristorParams | None = None, method: str = "series",
                  backend: str | None = None) -> None:
         self.shape = (int(shape),) if np.isscalar(shape) else tuple(int(s) for s in shape)
         if any(s < 1 for s in self.shape) or not self.shape:
@@ -443,11 +555,11 @@ class MLIFPopulation:
 
             if self.size <= kernels.SERIAL_MAX_CELLS:
                 kern = {"exact": kernels.exact_block, "incremental": kernels.incremental_block,
-                        "euler": kernels.euler_block}[self.method]
+                        "euler": kernels.euler_block, "series": kernels.series_block}[self.method]
                 e = kern(st, i, self.constants, 0, self.size, flip)
             else:
                 kern = {"exact": kernels.exact_step, "incremental": kernels.incremental_step,
-                        "euler": kernels.euler_step}[self.method]
+                        "euler": kernels.euler_step, "series": kernels.series_step}[self.method]
                 e = kern(st, i, self.constants, flip)
             spikes = kernels.count_sum(st.count)  # compiled: np.sum of int32 takes 4 times longer
         if self.method == "euler":

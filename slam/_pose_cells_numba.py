@@ -34,7 +34,8 @@ import numba as nb
 import numpy as np
 
 from hwsim.kernels import (clock_flip, crossbar_count_rows, crossbar_mark_tiles, crossbar_read_columns, euler_block,
-                           euler_cells, exact_block, exact_cells, flip_all, incremental_block, incremental_cells)
+                           euler_cells, exact_block, exact_cells, flip_all, incremental_block, incremental_cells,
+                           series_block, series_cells)
 
 _OPTS = dict(nogil=True, cache=True, error_model="numpy")
 _TWO_PI = 2.0 * math.pi
@@ -78,7 +79,7 @@ class FrameControl(NamedTuple):
     amps_per_siemens: float
     stamp0: int                # crossbar read stamp before the frame
     step0: int                 # the population's steps before the frame (for its clock)
-    method: int                # 0 incremental, 1 exact, 2 euler
+    method: int                # 0 incremental, 1 exact, 2 euler, 3 series
     router_frac: int           # 0: float64 router; > 0: the RTL router's fractional bits
 
 
@@ -260,6 +261,8 @@ def run_frame(n_steps, net, ctl, xb, st, cst):
         if full:
             if ctl.method == 0:
                 e = incremental_block(st, current, cst, 0, n_cells, False)
+            elif ctl.method == 3:
+                e = series_block(st, current, cst, 0, n_cells, False)
             elif ctl.method == 1:
                 e = exact_block(st, current, cst, 0, n_cells, False)
             else:
@@ -269,6 +272,8 @@ def run_frame(n_steps, net, ctl, xb, st, cst):
         else:
             if ctl.method == 0:
                 e = incremental_cells(st, current, cst, work, n_work)
+            elif ctl.method == 3:
+                e = series_cells(st, current, cst, work, n_work)
             elif ctl.method == 1:
                 e = exact_cells(st, current, cst, work, n_work)
             else:

@@ -75,13 +75,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from hwsim.fmu import population_factory
 
     from .preflight import check_run
-    from .ratslam import run_ratslam, simulation_config_for, with_router, write_run
+    from .ratslam import for_fmu_backend, run_ratslam, simulation_config_for, with_router, write_run
     from .simulation import simulate
 
     config, ds = check_run(args)   # a --dataset folder is read (and verified) here
     if args.router:
         config = with_router(config, args.router)
     population = population_factory(args.backend)   # an FMU that cannot be built fails before the flight
+    if args.backend == "fmu":
+        config = for_fmu_backend(config)
     out = Path(args.out)
     progress = not args.no_progress
     if ds is None:
@@ -111,7 +113,8 @@ def _add_run(subparsers) -> None:
     p.add_argument("--out", "-o", required=True, metavar="DIR", help="output folder")
     p.add_argument("--backend", choices=("behavioural", "fmu"), default="behavioural",
                    help="the pose cells' neurons: behavioural (MLIFPopulation, default) or fmu (the MLIF "
-                        "tile FMUs through fmpy, built with CMake and the C compiler)")
+                        "tile FMUs through fmpy, built with CMake and the C compiler; the FMU has no series "
+                        "integrator, so a network set to method = \"series\" steps with \"incremental\")")
     p.add_argument("--router", choices=("float", "rtl"),
                    help="the path-integration router and event counters of both networks: float (float64, "
                         "default) or rtl (the event_router's fixed-point words and the event_counter "

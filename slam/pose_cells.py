@@ -91,7 +91,7 @@ class PoseCellParams:
     decode_steps : steps whose decoded poses are averaged into the frame's pose.
     split_radius_cells : a frame whose spikes lie farther than this from their centroid
         (more than a quarter of them) counts as a split packet.
-    method : MLIF integrator ("incremental", "exact" or "euler", :mod:`hwsim.neuron`).
+    method : MLIF integrator ("incremental", "series", "exact" or "euler", :mod:`hwsim.neuron`).
     kernel : "fused" runs a frame's steps in one compiled call (:mod:`slam._pose_cells_numba`);
         "reference" steps in Python with :meth:`PoseCellNetwork.step`; the same spikes (tested).
     router : "float" holds the router's rate and phase in float64; "rtl" in the words of the
@@ -118,7 +118,7 @@ class PoseCellParams:
     cells_per_shift: float = 1.0
     decode_steps: int = 20
     split_radius_cells: float = 4.0
-    method: str = "incremental"
+    method: str = "series"
     kernel: str = "fused"
     router: str = "float"
     router_frac_bits: int = 24
@@ -148,8 +148,8 @@ class PoseCellParams:
         if not self.link_threshold < 1:
             raise ParameterError(f"PoseCellParams.link_threshold: must be < 1, got {self.link_threshold!r}")
         check_field(self, "decode_steps", _int_min, minimum=1, maximum=MAX_DECODE_STEPS)
-        if self.method not in ("incremental", "exact", "euler"):
-            raise ParameterError(f"PoseCellParams.method: 'incremental', 'exact' or 'euler', got {self.method!r}")
+        if self.method not in ("incremental", "series", "exact", "euler"):
+            raise ParameterError(f"PoseCellParams.method: 'incremental', 'series', 'exact' or 'euler', got {self.method!r}")
         if self.kernel not in ("fused", "reference"):
             raise ParameterError(f"PoseCellParams.kernel: 'fused' or 'reference', got {self.kernel!r}")
         if self.router not in ("float", "rtl"):
@@ -484,7 +484,7 @@ class PoseCellNetwork:
                             self._dense_kernel, self._box, sat)
         ctl = FrameControl(v_fwd, v_left, cells_per_m, axis2_rate, float(p.cells_per_shift), own, heading_offset_rad, float(self.gain), float(p.gain_tau_s), float(p.target_spikes),
                            float(p.bias_a), float(p.global_inh_a_per_spike), float(self._amps_per_siemens),
-                           xb.advance_reads(n_steps), int(pop.steps), {"incremental": 0, "exact": 1, "euler": 2}[p.method],
+                           xb.advance_reads(n_steps), int(pop.steps), {"incremental": 0, "exact": 1, "euler": 2, "series": 3}[p.method],
                            self.router.frac if self.router is not None else 0)
         gain, shifts, n_spikes, silent, m_min = run_frame(n_steps, net, ctl, xb.read_arrays(), pop.state(),
                                                           pop.constants)

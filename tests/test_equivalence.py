@@ -174,3 +174,30 @@ def test_the_bridge_flips_are_the_ledgers_toggles(long_history):
         pop.step(np.array([i]))
     assert pop.spike_total == ref.n_spikes
     assert pop.toggles == ref.n_spikes + ticks.size
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("reset", ["alternating", "paper"])
+def test_default_series_integrator_equals_spice_over_the_long_history(long_history, reset):
+    """The default integrator ("series", hwsim.kernels) against the same SPICE run as
+    "exact", within the device layer's bounds, and against "exact" within the series'
+    own budget (tests/test_integrators.py: 1e-9 s over 20 s): what the SLAM's pose cells
+    step with is held to SPICE directly, not only through "exact"."""
+    from hwsim.neuron import simulate_neuron
+    from hwsim.validate import compare
+
+    r_ex, ref, model_ex = long_history[reset]
+    neuron = NeuronParams(reset=reset)
+    model = simulate_neuron(LONG.current_a, dt_s=LONG.dt_s, neuron=neuron, method="series")
+    r = compare(LONG.name, ref, model, neuron.v_th_v)
+    assert r.n_spikes_ref == r.n_spikes_model == r_ex.n_spikes_model > 1000
+    if reset == "alternating":
+        assert r.max_spike_dt_s <= TOLERANCES["spike_time_s"]
+        assert r.v_rms_frac_vth < TOLERANCES["v_rms_frac_vth"]
+    else:
+        # the paper deck's spike times wander past the device bound for "exact" too
+        # (test_the_remedy_holds_the_memristor_in_spice): the same comparison as exact's
+        assert abs(r.max_spike_dt_s - r_ex.max_spike_dt_s) < 1e-9
+    assert r.m_max_rel < TOLERANCES["m_rel"]
+    assert np.max(np.abs(model.spike_times_s - model_ex.spike_times_s)) < 1e-9
+    assert_energies_match(ref, model, LONG, neuron)

@@ -735,16 +735,22 @@ def small_dataset(tmp_path, capsys):
 
 def test_slam_run_backend_fmu_equals_behavioural(fmu_dir, small_dataset, tmp_path, capsys):
     """`slam run --backend fmu` on 6x6x8 networks: the same estimate, byte for byte, and the
-    same spikes as the behavioural backend (which runs the fused kernel: the same steps)."""
+    same spikes as the behavioural backend (which runs the fused kernel: the same steps)
+    with the incremental integrator, the one the FMU has; `--backend fmu` takes it in place
+    of the default series integrator (for_fmu_backend)."""
     from slam.cli import main
 
     config = tmp_path / "pc.toml"
     config.write_text("".join(f"[{t}]\nshape = [6, 6, 8]\nkernel_radius_cells = 2\n"
                               for t in ("pose_cells_xyz", "pose_cells_yaw")))
+    config_inc = tmp_path / "pc_incremental.toml"
+    config_inc.write_text(config.read_text().replace("kernel_radius_cells = 2\n",
+                                                     "kernel_radius_cells = 2\nmethod = \"incremental\"\n"))
     runs = {}
     for backend in ("behavioural", "fmu"):
         out = tmp_path / backend
-        args = ["run", "--dataset", str(small_dataset), "-c", str(config), "--out", str(out), "--no-progress",
+        cfg = config_inc if backend == "behavioural" else config   # the FMU's: the series default swapped
+        args = ["run", "--dataset", str(small_dataset), "-c", str(cfg), "--out", str(out), "--no-progress",
                 "--no-plot"]
         assert main(args + ["--backend", backend]) == 0, capsys.readouterr().err
         runs[backend] = (out / "estimate.tum").read_bytes(), json.loads((out / "metrics.json").read_text())

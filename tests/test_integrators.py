@@ -1,8 +1,10 @@
-"""The MLIF integrators over long histories: incremental against exact, stability, resets.
+"""The MLIF integrators over long histories: series and incremental against exact,
+stability, resets.
 
-The incremental integrator (the default) carries M, 1/M and the decay factor from step
-to step (hwsim.kernels); every bound below follows from its error budget, written
-where it is used.
+The series integrator (the default) carries M, 1/M and the decay factor from a cell's
+last sync and corrects them by series; the incremental one carries them from step to
+step (hwsim.kernels). Every bound below follows from the integrator's error budget,
+written where it is used.
 """
 
 from __future__ import annotations
@@ -17,7 +19,8 @@ from hypothesis import strategies as st
 
 from hwsim import MemristorParams, MLIFPopulation, NeuronParams
 from hwsim.errors import ParameterError
-from hwsim.kernels import INCREMENTAL_D_MAX
+from hwsim import kernels
+from hwsim.kernels import INCREMENTAL_D_MAX, SERIES_HG_MAX, SERIES_U_MAX
 from hwsim.memristor import charge_from_flux, m_from_flux
 from hwsim.neuron import euler_stable_m_ohm
 
@@ -91,6 +94,96 @@ def test_incremental_matches_exact_spike_times_over_20s_of_drift(reset):
     assert np.allclose(pop_in.phi_v_s, pop_ex.phi_v_s, rtol=0, atol=1e-9)
 
 
+@pytest.mark.parametrize("reset", ["paper", "alternating"])
+def test_series_matches_exact_spike_times_over_20s_of_drift(reset):
+    """The default integrator over the same 20 s as the incremental one above.
+
+    Budget (hwsim.kernels, SERIES_U_MAX = 3e-3): M and 1/M by series to u^4 leave 6e-14
+    relative, the decay factor x^5 / 120 <= 1.7e-11, the predictor's 1/M to second order
+    8.4e-9 on a term of dt / (2 M C) <= 0.5 of the predicted flux's correction, which
+    places M at the midpoint: below 1e-11 relative on M; the crossing's ln q and the second
+    segment's 1 - exp(-y) 9.3e-12 and 1.5e-13 relative. An interval's relative error is
+    below 3e-11, 20 s of intervals drift by at most 20 s x 3e-11 = 0.6 ns: 1 ns is the bound.
+    """
+    neuron = dataclasses.replace(N, reset=reset)
+    cur = drifting_stimulus(20_000, seed=7, neuron=neuron, memristor=FAST_DEVICE)
+    c_ex, t_ex, pop_ex = run_spikes("exact", cur, neuron, FAST_DEVICE)
+    c_se, t_se, pop_se = run_spikes("series", cur, neuron, FAST_DEVICE)
+    assert MLIFPopulation(1).method == "series"  # the default
+    assert c_ex.sum() > 2000
+    assert np.array_equal(c_ex, c_se)
+    fired = c_ex > 0
+    err = np.abs(t_ex[fired] - t_se[fired])
+    assert err.max() < 10e-6   # the acceptance bound
+    assert err.max() < 1e-9    # the budget above
+    assert np.allclose(pop_se.phi_v_s, pop_ex.phi_v_s, rtol=0, atol=1e-10)
+    if reset == "paper":
+        assert np.all(pop_ex.m_ohm < 1000.0)  # the drift to near R_ON happened
+
+
+@settings(max_examples=200, deadline=None)
+@given(m_ohm=st.floats(3000.0, 19900.0), v0=st.floats(0.0, 0.0199), over=st.floats(1.0005, 3.0),
+       du=st.floats(-2e-3, 2e-3), alternating=st.booleans())
+def test_series_crossing_equals_the_exact_cell(m_ohm, v0, over, du, alternating):
+    """series_cross against exact_cell on one step of a cell that crosses V_th: where it
+    accepts (dt / (M C) <= SERIES_HG_MAX, u inside SERIES_U_MAX, one crossing), the same
+    state, spike time and energies to the series' truncation (3e-12 relative, see
+    hwsim.kernels) and rounding; where it declines, it says so (the caller then takes the
+    exact path). The carried values are a sync at a flux where M^2 differs by du."""
+    mem = MemristorParams()
+    neuron = dataclasses.replace(N, reset="alternating" if alternating else "paper")
+    cst = kernels.neuron_constants(neuron, mem)
+    phi = float(flux_for_m(m_ohm, mem))
+    m_c = math.sqrt(m_ohm**2 * (1.0 + du))
+    m_c = min(max(m_c, mem.r_on_ohm), mem.r_off_ohm)
+    i_a = over * neuron.v_th_v / m_ohm / -math.expm1(-neuron.dt_s / (m_ohm * neuron.c_f))  # crosses in the step
+    i_a = max(i_a, 1.001 * (neuron.v_th_v - v0 * math.exp(-neuron.dt_s / (m_ohm * neuron.c_f)))
+              / (m_ohm * -math.expm1(-neuron.dt_s / (m_ohm * neuron.c_f))))
+    ok, v, p, o, first, src, memj, rst = kernels.series_cross(v0, phi, 1.0, i_a, m_c, 1.0 / m_c, cst)
+    ve, pe, oe, cnt, fe, se, me, re = kernels.exact_cell(v0, phi, 1.0, i_a, neuron.dt_s, cst)
+    hg = neuron.dt_s / (m_ohm * neuron.c_f)
+    if not ok:
+        # declined only where a range is left: dt / (M C), a bound, u, or a second crossing
+        assert hg > 0.9 * SERIES_HG_MAX or abs(du) > 0.9 * SERIES_U_MAX or cnt != 1 or m_c in (mem.r_on_ohm,
+                                                                                              mem.r_off_ohm)
+        return
+    assert cnt == 1
+    # the crossing time to the log's truncation, under 1e-11 of dt; V after the reset moves
+    # with it by V_inf / tau x dt_err <= 0.25 V x 0.3 x 1e-11 = 7.5e-13 V
+    assert first == pytest.approx(fe, rel=1e-10, abs=1e-14)
+    assert v == pytest.approx(ve, rel=1e-9, abs=1e-12)
+    assert p == pytest.approx(pe, rel=1e-12, abs=1e-16)
+    assert o == oe
+    for a, b in ((src, se), (memj, me), (rst, re)):
+        assert a == pytest.approx(b, rel=1e-9, abs=1e-20)
+
+
+def test_series_crossings_are_taken_by_series_at_m0():
+    """The ablation of the crossing by series: at M0 (dt / (M C) = 0.07) every single
+    crossing is accepted by series_cross, so the exact path (its log and expm1 calls) is
+    not what steps the firing cells; near R_ON (dt / (M C) = 11) it declines."""
+    mem = MemristorParams()
+    cst = kernels.neuron_constants(N, mem)
+    i_a = np.linspace(1.3e-6, 1.0e-5, 50)
+    for i in i_a:
+        v0 = N.v_th_v * 0.999
+        ok = kernels.series_cross(v0, 0.0, 1.0, float(i), mem.m0_ohm, 1.0 / mem.m0_ohm, cst)[0]
+        assert ok
+    phi_lo = float(flux_for_m(101.0, mem))
+    assert not kernels.series_cross(0.019, phi_lo, 1.0, 3e-4, 101.0, 1.0 / 101.0, cst)[0]
+
+
+@settings(max_examples=100, deadline=None)
+@given(y=st.floats(0.0, SERIES_HG_MAX), q=st.floats(1.0, math.exp(SERIES_HG_MAX)))
+def test_series_of_log_and_expm1_within_their_truncation(y, q):
+    """1 - exp(-y) to y^10 (truncation y^10 / 11! <= 1.5e-13 relative) and ln q = 2 atanh z
+    to z^11 (z^12 / (13 (1 - z^2)) <= 9.3e-12 relative) in the ranges the series path uses
+    them; the bounds add rounding (a few 1e-16)."""
+    assert kernels._expm1_neg_series(y) == pytest.approx(-math.expm1(-y), rel=2e-13, abs=1e-300)
+    z = (q - 1.0) / (q + 1.0)
+    assert kernels._ln_series(z) == pytest.approx(math.log(q), rel=1e-11, abs=1e-300)
+
+
 def test_incremental_takes_the_fast_path_where_it_is_accurate():
     """At M0 and sub-threshold drive almost no cell needs the exact path, and the
     carried M stays within the Newton budget of eq. (11)."""
@@ -108,7 +201,7 @@ def test_incremental_takes_the_fast_path_where_it_is_accurate():
     assert np.allclose(st_.e, np.exp(-N.dt_s * st_.g / N.c_f), rtol=1e-12, atol=0)
 
 
-@pytest.mark.parametrize("method", ["incremental", "exact", "euler"])
+@pytest.mark.parametrize("method", ["series", "incremental", "exact", "euler"])
 @pytest.mark.parametrize("reset", ["paper", "alternating"])
 @pytest.mark.parametrize("n_cells", [1000, 10_000])  # one block serially; blocks in parallel
 def test_compiled_kernels_equal_the_numpy_reference(method, reset, n_cells):
@@ -186,7 +279,7 @@ def test_batched_exact_path_equals_the_plain_loop_bit_for_bit(reset, mobility, s
 
 @settings(max_examples=60, deadline=None)
 @given(m_ohm=st.floats(100.0, 20000.0), i_a=st.lists(st.floats(0.0, 3e-4), min_size=1, max_size=20),
-       v0=st.floats(0.0, 0.0199), method=st.sampled_from(["incremental", "exact"]),
+       v0=st.floats(0.0, 0.0199), method=st.sampled_from(["series", "incremental", "exact"]),
        reset=st.sampled_from(["paper", "alternating"]))
 def test_membrane_never_below_zero_under_non_negative_input(m_ohm, i_a, v0, method, reset):
     """The exact relaxation stays between V and I M, and resets go to V_reset = 0: with
@@ -227,8 +320,8 @@ def test_euler_is_refused_where_it_is_unstable():
     msg = str(exc.value)
     assert "dt = 0.001 s" in msg and "C = 9e-07 F" in msg and "M = 500" in msg
     assert "\n" not in msg
-    # the incremental and exact integrators take the same state
-    for method in ("incremental", "exact"):
+    # the series, incremental and exact integrators take the same state
+    for method in ("series", "incremental", "exact"):
         p = MLIFPopulation(4, N, mem, method=method)
         p.phi_v_s = flux_for_m([16e3, 16e3, 0.9 * limit, 16e3], mem)
         p.step(np.full(4, 1e-6))
