@@ -383,3 +383,33 @@ def test_alternating_reset_flips_at_the_crossing():
     assert ref.phi_v_s[0] - pop.phi_v_s[0] == pytest.approx(2.0 * after, rel=1e-3)
     # the membrane sees the same M either way (to the few ohm the fluxes differ by)
     assert pop.v_v[0] == pytest.approx(ref.v_v[0], rel=1e-6)
+
+
+@pytest.mark.parametrize("method", ["series", "incremental", "exact", "euler"])
+def test_cell_list_kernels_equal_the_block_kernels(method):
+    """The kernels the fused pose-cell loop steps its active cells with (hwsim.kernels
+    *_cells over a list of cells) against the block kernels over the whole population,
+    with every cell outside the list quiet (V = 0, I = 0, which the block leaves as it is):
+    the same spikes, V and flux to a few roundings (the list kernels gather, the block
+    kernels run on slices; contraction to FMA may differ by one rounding per operation)."""
+    n = 3000
+    rng = np.random.default_rng(4)
+    active = np.sort(rng.choice(n, n // 2, replace=False))
+    neuron = dataclasses.replace(N, reset="alternating", clock_period_s=0.0)
+    block = MLIFPopulation(n, neuron, method=method)
+    cells = MLIFPopulation(n, neuron, method=method)
+    st, cst = cells.state(), cells.constants
+    kern = {"series": kernels.series_cells, "incremental": kernels.incremental_cells,
+            "exact": kernels.exact_cells, "euler": kernels.euler_cells}[method]
+    spikes = 0
+    for k in range(400):
+        cur = np.zeros(n)
+        cur[active] = rng.uniform(0.0, 3e-6, active.size) * (1.0 + 10.0 * (k % 50 < 5))
+        block.step(cur)
+        kern(st, cur, cst, active.copy(), active.size)
+        assert np.array_equal(np.maximum(block.spike_count, 0), np.maximum(cells.spike_count, 0))
+        spikes += int(block.spike_count.sum())
+    assert spikes > 1000
+    assert np.max(np.abs(block.v_v - cells.v_v)) < 1e-13
+    assert np.max(np.abs(block.phi_v_s - cells.phi_v_s)) < 1e-15
+    assert np.all(cells.v_v[np.setdiff1d(np.arange(n), active)] == 0.0)
