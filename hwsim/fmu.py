@@ -908,9 +908,7 @@ def population_factory(backend: str = "behavioural", *, fmu_dir: str | os.PathLi
 
     ``"behavioural"``: None (the pose-cell networks' own :class:`hwsim.MLIFPopulation`).
     ``"fmu"``: a factory ``(shape, neuron, memristor, method=...) -> FMUPopulation`` whose
-    tile FMUs are built on first use (once per process, or into ``fmu_dir``; the FMU has
-    no "series" integrator: :func:`slam.ratslam.for_fmu_backend` sets a config's pose
-    cells to "incremental"); the toolchain
+    tile FMUs are built on first use (once per process, or into ``fmu_dir``); the toolchain
     is checked here, so that a missing C compiler or CMake is a one-line :class:`FMUError`
     before anything runs.
     """

@@ -70,20 +70,33 @@ def _add_simulate(subparsers) -> None:
     p.set_defaults(func=_cmd_simulate)
 
 
+def check_fmu_methods(config) -> None:
+    """``slam run --backend fmu``: both networks' integrators must be ones the tile FMU's C
+    code has (hwsim.fmu.FMU_METHODS; not "series"), said before anything is built or flown."""
+    from hwsim.errors import ParameterError
+    from hwsim.fmu import FMU_METHODS
+
+    for name in ("pose_cells_xyz", "pose_cells_yaw"):
+        method = getattr(config, name).method
+        if method not in FMU_METHODS:
+            raise ParameterError(f"[{name}] method = {method!r}: the tile FMU (--backend fmu) has "
+                                 f"{', '.join(FMU_METHODS)}")
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     """``slam run``: Rat-SLAM on a simulated flight or a dataset folder; write the outputs."""
     from hwsim.fmu import population_factory
 
     from .preflight import check_run
-    from .ratslam import for_fmu_backend, run_ratslam, simulation_config_for, with_router, write_run
+    from .ratslam import run_ratslam, simulation_config_for, with_router, write_run
     from .simulation import simulate
 
     config, ds = check_run(args)   # a --dataset folder is read (and verified) here
     if args.router:
         config = with_router(config, args.router)
-    population = population_factory(args.backend)   # an FMU that cannot be built fails before the flight
     if args.backend == "fmu":
-        config = for_fmu_backend(config)
+        check_fmu_methods(config)
+    population = population_factory(args.backend)   # an FMU that cannot be built fails before the flight
     out = Path(args.out)
     progress = not args.no_progress
     if ds is None:
@@ -113,8 +126,7 @@ def _add_run(subparsers) -> None:
     p.add_argument("--out", "-o", required=True, metavar="DIR", help="output folder")
     p.add_argument("--backend", choices=("behavioural", "fmu"), default="behavioural",
                    help="the pose cells' neurons: behavioural (MLIFPopulation, default) or fmu (the MLIF "
-                        "tile FMUs through fmpy, built with CMake and the C compiler; the FMU has no series "
-                        "integrator, so a network set to method = \"series\" steps with \"incremental\")")
+                        "tile FMUs through fmpy, built with CMake and the C compiler)")
     p.add_argument("--router", choices=("float", "rtl"),
                    help="the path-integration router and event counters of both networks: float (float64, "
                         "default) or rtl (the event_router's fixed-point words and the event_counter "

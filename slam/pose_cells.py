@@ -92,6 +92,9 @@ class PoseCellParams:
     split_radius_cells : a frame whose spikes lie farther than this from their centroid
         (more than a quarter of them) counts as a split packet.
     method : MLIF integrator ("incremental", "series", "exact" or "euler", :mod:`hwsim.neuron`).
+        "incremental", not MLIFPopulation's "series": the SLAM's runs follow a spike-time
+        difference of 1e-9 s into other closures (docs/design.md#integrators), and
+        reports/slam was flown with this one.
     kernel : "fused" runs a frame's steps in one compiled call (:mod:`slam._pose_cells_numba`);
         "reference" steps in Python with :meth:`PoseCellNetwork.step`; the same spikes (tested).
     router : "float" holds the router's rate and phase in float64; "rtl" in the words of the
@@ -118,7 +121,7 @@ class PoseCellParams:
     cells_per_shift: float = 1.0
     decode_steps: int = 20
     split_radius_cells: float = 4.0
-    method: str = "series"
+    method: str = "incremental"
     kernel: str = "fused"
     router: str = "float"
     router_frac_bits: int = 24

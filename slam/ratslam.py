@@ -593,18 +593,6 @@ def with_router(config: RatSlamConfig, router: str) -> RatSlamConfig:
                    pose_cells_yaw=replace(config.pose_cells_yaw, router=router))
 
 
-def for_fmu_backend(config: RatSlamConfig) -> RatSlamConfig:
-    """``config`` for ``slam run --backend fmu``: the tile FMU's C code has the incremental,
-    exact and Euler integrators but not the series one (the default), so a network set to
-    "series" steps with "incremental", the same model to 4e-9 s in spike times
-    (docs/design.md#integrators)."""
-    def fmu_method(p):
-        return replace(p, method="incremental") if p.method == "series" else p
-
-    return replace(config, pose_cells_xyz=fmu_method(config.pose_cells_xyz),
-                   pose_cells_yaw=fmu_method(config.pose_cells_yaw))
-
-
 def run_ratslam(dataset, config: RatSlamConfig | None = None, progress: bool = False,
                 overlap: bool = True, population=None) -> RunResult:
     """Run the loop over a dataset; returns the estimate, the odometry reference and the counters.

@@ -735,27 +735,38 @@ def small_dataset(tmp_path, capsys):
 
 def test_slam_run_backend_fmu_equals_behavioural(fmu_dir, small_dataset, tmp_path, capsys):
     """`slam run --backend fmu` on 6x6x8 networks: the same estimate, byte for byte, and the
-    same spikes as the behavioural backend (which runs the fused kernel: the same steps)
-    with the incremental integrator, the one the FMU has; `--backend fmu` takes it in place
-    of the default series integrator (for_fmu_backend)."""
+    same spikes as the behavioural backend (which runs the fused kernel: the same steps)."""
     from slam.cli import main
 
     config = tmp_path / "pc.toml"
     config.write_text("".join(f"[{t}]\nshape = [6, 6, 8]\nkernel_radius_cells = 2\n"
                               for t in ("pose_cells_xyz", "pose_cells_yaw")))
-    config_inc = tmp_path / "pc_incremental.toml"
-    config_inc.write_text(config.read_text().replace("kernel_radius_cells = 2\n",
-                                                     "kernel_radius_cells = 2\nmethod = \"incremental\"\n"))
     runs = {}
     for backend in ("behavioural", "fmu"):
         out = tmp_path / backend
-        cfg = config_inc if backend == "behavioural" else config   # the FMU's: the series default swapped
-        args = ["run", "--dataset", str(small_dataset), "-c", str(cfg), "--out", str(out), "--no-progress",
+        args = ["run", "--dataset", str(small_dataset), "-c", str(config), "--out", str(out), "--no-progress",
                 "--no-plot"]
         assert main(args + ["--backend", backend]) == 0, capsys.readouterr().err
         runs[backend] = (out / "estimate.tum").read_bytes(), json.loads((out / "metrics.json").read_text())
     (est_b, m_b), (est_f, m_f) = runs["behavioural"], runs["fmu"]
     assert est_b == est_f and m_b["spikes"] == m_f["spikes"] > 1000
+
+
+def test_slam_run_backend_fmu_refuses_the_series_integrator_in_one_line(small_dataset, tmp_path, capsys):
+    """The FMU's C code has no "series" integrator (MLIFPopulation's default, which a
+    pose-cell network may be set to): `slam run --backend fmu` says so before it builds or
+    flies anything, exit 2, one line naming the table and the value, nothing written."""
+    from slam.cli import main
+
+    config = tmp_path / "pc.toml"
+    config.write_text('[pose_cells_yaw]\nmethod = "series"\n')
+    out = tmp_path / "run"
+    assert main(["run", "--dataset", str(small_dataset), "-c", str(config), "--backend", "fmu", "--out", str(out),
+                 "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err == ("slam: error: [pose_cells_yaw] method = 'series': the tile FMU (--backend fmu) has "
+                   "incremental, exact, euler\n")
+    assert not out.exists()
 
 
 def test_slam_run_backend_fmu_without_a_compiler_is_one_line(small_dataset, tmp_path, monkeypatch, capsys):
