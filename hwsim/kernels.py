@@ -559,7 +559,7 @@ def incremental_step(st, current, cst, flip):
 # recomputed) once u = M^2 / M_c^2 - 1 leaves [-SERIES_U_MAX, SERIES_U_MAX]. The series of
 # sqrt(1 + u) and 1/sqrt(1 + u) to u^4 leave 7 u^5 / 256 and 63 u^5 / 256 (6.0e-14 at
 # 3e-3) relative; the decay's exp(-x), x = dt/C (1/M - 1/M_c), to x^4 leaves x^5 / 120 with
-# x <= 11 u / 2 (dt / (M C) <= 11 at R_ON): 1.7e-11. At M0 and 1.5 uA u grows by about
+# |x| <= 11 u / 2 = 0.0165 (dt / (M C) <= 11 at R_ON): 1.0e-11. At M0 and 1.5 uA u grows by about
 # 2.3e-5 per step, so a cell that fires every 26 steps is synced every ~130 steps.
 SERIES_U_MAX = 3e-3
 # a crossing is taken by series when dt / (M C) <= SERIES_HG_MAX (M >= 3.7 kohm at the
@@ -625,7 +625,8 @@ def _expm1_neg_series(y):
 def _ln_series(z):
     """ln q = 2 atanh(z), z = (q - 1) / (q + 1), to z^11 (0 <= z <= tanh(SERIES_HG_MAX / 2))."""
     z2 = z * z
-    return 2.0 * z * (1.0 + z2 * (1.0 / 3.0 + z2 * (1.0 / 5.0 + z2 * (1.0 / 7.0 + z2 * (1.0 / 9.0 + z2 * (1.0 / 11.0))))))
+    return 2.0 * z * (1.0 + z2 * (1.0 / 3.0 + z2 * (1.0 / 5.0 + z2 * (1.0 / 7.0 + z2 * (
+        1.0 / 9.0 + z2 * (1.0 / 11.0))))))
 
 
 @nb.njit(inline="always", **_FAST)

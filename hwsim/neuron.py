@@ -297,7 +297,8 @@ def _series_numpy(st, i_a, npar: NeuronParams, mpar: MemristorParams, spike_log=
     with np.errstate(divide="ignore", invalid="ignore"):
         z = np.where(okc, (v_th - f_v) / np.where(okc, den, 1.0), 0.0)
         z2 = z * z
-        h = tau * 2.0 * z * (1.0 + z2 * (1.0 / 3.0 + z2 * (1.0 / 5.0 + z2 * (1.0 / 7.0 + z2 * (1.0 / 9.0 + z2 / 11.0)))))
+        h = tau * 2.0 * z * (1.0 + z2 * (1.0 / 3.0 + z2 * (1.0 / 5.0 + z2 * (1.0 / 7.0 + z2 * (
+            1.0 / 9.0 + z2 / 11.0)))))
         okc &= h <= dt
         ome = np.where(okc, (v_th - f_v) / np.where(okc, vi - f_v, 1.0), 0.0)
     a = f_v - vi

@@ -99,7 +99,7 @@ def test_series_matches_exact_spike_times_over_20s_of_drift(reset):
     """The default integrator over the same 20 s as the incremental one above.
 
     Budget (hwsim.kernels, SERIES_U_MAX = 3e-3): M and 1/M by series to u^4 leave 6e-14
-    relative, the decay factor x^5 / 120 <= 1.7e-11, the predictor's 1/M to second order
+    relative, the decay factor x^5 / 120 <= 1.0e-11, the predictor's 1/M to second order
     8.4e-9 on a term of dt / (2 M C) <= 0.5 of the predicted flux's correction, which
     places M at the midpoint: below 1e-11 relative on M; the crossing's ln q and the second
     segment's 1 - exp(-y) 9.3e-12 and 1.5e-13 relative. An interval's relative error is
