@@ -206,7 +206,7 @@ def exact_cell(vv, pp, pol, ii, h_left, cst):
     return vv, pp, pol, cnt, fst, src, mem, rst
 
 
-# cells per chunk of :func:`exact_batch`: its scratch arrays (22 x 8 bytes per cell) stay
+# cells per chunk of :func:`exact_batch`: its scratch arrays (19 x 8 bytes per cell) stay
 # in the first-level cache
 _CHUNK = 128
 
@@ -221,143 +221,122 @@ def exact_batch(st, current, cst, idx, lo, n, sync, e_src, e_mem, e_rst):
     to (e_src, e_mem, e_rst) one cell after the other, in the cells' order, as the plain
     loop adds them; returns the three sums.
 
-    exact_cell is a chain of dependent scalar operations per cell (four square roots,
-    nine divisions, three expm1 and a log for a cell that fires): latency-bound, about
-    150 ns. Here each operation runs over a chunk of cells before the next: the square
-    roots and divisions vectorise (IEEE-exact, so the same doubles), the calls of expm1
-    and log are independent from one cell to the next and overlap. A step with at most one
-    reset per cell is two segments (before and after the crossing); a cell that would
-    cross again in the same step takes :func:`exact_cell` from its state at the start.
-    The expressions and their order are exact_cell's, compiled without fast-math:
-    tests/test_integrators.py holds the two equal bit for bit.
+    exact_cell is a chain of dependent scalar operations per segment (two square roots,
+    four divisions, two expm1 and a log for a segment that ends in a reset): latency-bound,
+    about 150 ns a segment. Here each operation of a segment runs over the chunk's cells
+    that are still in the step before the next operation: the square roots and divisions
+    vectorise (IEEE-exact, so the same doubles), the calls of expm1 and log are independent
+    from one cell to the next and overlap. A pass is one segment of every such cell; a
+    cell leaves the passes when its segment ends without a reset or at the step's end, so
+    a cell that fires k times in the step takes k or k + 1 passes (a pose cell of a packet
+    fires up to four times in a 1 ms step). The expressions and their order are
+    exact_cell's, compiled without fast-math: tests/test_integrators.py holds the two equal
+    bit for bit.
     """
-    dt, c_f, v_th, v_reset = cst.dt_s, cst.c_f, cst.v_th_v, cst.v_reset_v
+    c_f, v_th, v_reset = cst.c_f, cst.v_th_v, cst.v_reset_v
     m0, k, r_on, r_off = cst.m0_ohm, cst.k_ohm_per_c, cst.r_on_ohm, cst.r_off_ohm
     alternating = cst.alternating
     use_idx = idx.size > 0
     cells = np.empty(_CHUNK, dtype=np.intp)
-    v0, vv, pp, pol, ii = (np.empty(_CHUNK), np.empty(_CHUNK), np.empty(_CHUNK), np.empty(_CHUNK),
-                           np.empty(_CHUNK))
-    m, tau, vinf, a, ome, vend, h1 = (np.empty(_CHUNK), np.empty(_CHUNK), np.empty(_CHUNK), np.empty(_CHUNK),
-                                      np.empty(_CHUNK), np.empty(_CHUNK), np.empty(_CHUNK))
-    src, mem, rst, hl = np.empty(_CHUNK), np.empty(_CHUNK), np.empty(_CHUNK), np.empty(_CHUNK)
-    m2, tau2, vinf2, a2, ome2 = np.empty(_CHUNK), np.empty(_CHUNK), np.empty(_CHUNK), np.empty(_CHUNK), np.empty(_CHUNK)
+    act = np.empty(_CHUNK, dtype=np.intp)     # the chunk's cells still in the step, compacted
+    # per cell of the chunk: the state exact_cell carries through its loop
+    vv, pp, pol, ii, hl, t_in = (np.empty(_CHUNK), np.empty(_CHUNK), np.empty(_CHUNK), np.empty(_CHUNK),
+                                 np.empty(_CHUNK), np.empty(_CHUNK))
+    cnt = np.empty(_CHUNK, dtype=np.int64)
+    fst, src, mem, rst = np.empty(_CHUNK), np.empty(_CHUNK), np.empty(_CHUNK), np.empty(_CHUNK)
+    # per active cell of a pass: the segment's values
+    m, tau, vinf, a, ome, h1 = (np.empty(_CHUNK), np.empty(_CHUNK), np.empty(_CHUNK), np.empty(_CHUNK),
+                                np.empty(_CHUNK), np.empty(_CHUNK))
     spk = np.empty(_CHUNK, dtype=np.bool_)
-    again = np.empty(_CHUNK, dtype=np.bool_)
     for c0 in range(0, n, _CHUNK):
         nc = min(_CHUNK, n - c0)
         for q in range(nc):  # gather
             j = idx[c0 + q] if use_idx else lo + c0 + q
             cells[q] = j
-            v0[q] = st.v[j]
+            vv[q] = st.v[j]
             pp[q] = st.phi[j]
             pol[q] = st.polarity[j]
             ii[q] = current[j]
-        # segment 1, over the whole step: M at the predicted midpoint flux
-        for q in range(nc):
-            vq = v0[q]
-            mq = m_from_flux(pp[q], m0, k, r_on, r_off)
-            flux = dt * (vq + 0.5 * (ii[q] * mq - vq) * dt / (mq * c_f))
-            mq = m_from_flux(pp[q] + 0.5 * pol[q] * flux, m0, k, r_on, r_off)
-            m[q] = mq
-            tau[q] = mq * c_f
-            vinf[q] = ii[q] * mq
-            a[q] = vq - vinf[q]
-        for q in range(nc):
-            ome[q] = -math.expm1(-dt / tau[q])
-        for q in range(nc):
-            v_end = vinf[q] + a[q] * (1.0 - ome[q])
-            vend[q] = v_end
-            spk[q] = v_end >= v_th or v0[q] >= v_th
-        # the crossing: its time (log) and the decay up to it (expm1), firing cells only
-        for q in range(nc):
-            if spk[q]:
-                t_hit = 0.0 if v0[q] >= v_th else tau[q] * math.log((vinf[q] - v0[q]) / (vinf[q] - v_th))
-                h = min(t_hit, dt)
-                h1[q] = h
-                ome[q] = -math.expm1(-h / tau[q])
-            else:
-                h1[q] = dt
-        # segment 1's flux and energies; the reset
-        for q in range(nc):
-            h = h1[q]
-            o = ome[q]
-            flux = vinf[q] * h + a[q] * tau[q] * o
-            o2 = o * (2.0 - o)
-            e_m = 0.0
-            e_m += (vinf[q] * vinf[q] * h + 2.0 * vinf[q] * a[q] * tau[q] * o + 0.5 * a[q] * a[q] * tau[q] * o2) / m[q]
-            mem[q] = e_m
-            e_s = 0.0
-            e_s += ii[q] * flux
-            src[q] = e_s
-            p = pp[q]
-            p += pol[q] * flux
-            pp[q] = p
-            fired = spk[q]
-            ve = max(v0[q], v_th)
-            e_r = 0.0
-            e_r += 0.5 * c_f * (ve * ve - v_reset * v_reset)
-            rst[q] = e_r if fired else 0.0
-            vv[q] = v_reset if fired else vend[q]
-            pq = pol[q]
-            pol[q] = -pq if (fired and alternating) else pq
-            h_left = dt
-            h_left -= h
-            h_left = h_left if fired else 0.0
-            hl[q] = h_left
-        for q in range(nc):  # segment 2's M (the cells that fired, not at the step's end)
-            h_left = hl[q]
-            if h_left > 0.0:
-                p = pp[q]
-                mq = m_from_flux(p, m0, k, r_on, r_off)
-                flux = h_left * (v_reset + 0.5 * (ii[q] * mq - v_reset) * h_left / (mq * c_f))
-                mq = m_from_flux(p + 0.5 * pol[q] * flux, m0, k, r_on, r_off)
-                m2[q] = mq
-                tau2[q] = mq * c_f
-                vinf2[q] = ii[q] * mq
-                a2[q] = v_reset - vinf2[q]
-        for q in range(nc):
-            if hl[q] > 0.0:
-                ome2[q] = -math.expm1(-hl[q] / tau2[q])
-        for q in range(nc):
-            again[q] = False
-            if hl[q] > 0.0:
-                o = ome2[q]
-                v_end = vinf2[q] + a2[q] * (1.0 - o)
-                again[q] = v_end >= v_th or v_reset >= v_th
-                h = hl[q]
-                flux = vinf2[q] * h + a2[q] * tau2[q] * o
-                oo = o * (2.0 - o)
-                mem[q] += (vinf2[q] * vinf2[q] * h + 2.0 * vinf2[q] * a2[q] * tau2[q] * o
-                           + 0.5 * a2[q] * a2[q] * tau2[q] * oo) / m2[q]
+            hl[q] = cst.dt_s
+            t_in[q] = 0.0
+            cnt[q] = 0
+            fst[q] = math.nan
+            src[q] = 0.0
+            mem[q] = 0.0
+            rst[q] = 0.0
+            act[q] = q
+        n_act = nc
+        while n_act > 0:  # one segment of exact_cell's loop per pass
+            for r in range(n_act):  # M at the predicted midpoint flux
+                q = act[r]
+                h_left = hl[q]
+                vq = vv[q]
+                mq = m_from_flux(pp[q], m0, k, r_on, r_off)
+                flux = h_left * (vq + 0.5 * (ii[q] * mq - vq) * h_left / (mq * c_f))
+                mq = m_from_flux(pp[q] + 0.5 * pol[q] * flux, m0, k, r_on, r_off)
+                m[r] = mq
+                tau[r] = mq * c_f
+                vinf[r] = ii[q] * mq
+                a[r] = vq - vinf[r]
+            for r in range(n_act):
+                ome[r] = -math.expm1(-hl[act[r]] / tau[r])
+            for r in range(n_act):
+                q = act[r]
+                v_end = vinf[r] + a[r] * (1.0 - ome[r])
+                spk[r] = v_end >= v_th or vv[q] >= v_th
+                h1[r] = v_end   # the segment's end voltage until the crossing pass
+            for r in range(n_act):  # the crossing: its time (log) and the decay up to it (expm1)
+                q = act[r]
+                if spk[r]:
+                    t_hit = 0.0 if vv[q] >= v_th else tau[r] * math.log((vinf[r] - vv[q]) / (vinf[r] - v_th))
+                    h = min(t_hit, hl[q])
+                    h1[r] = h
+                    ome[r] = -math.expm1(-h / tau[r])
+            n_next = 0
+            for r in range(n_act):  # the segment's flux and energies; the reset
+                q = act[r]
+                fired = spk[r]
+                v_end = h1[r]
+                h = h1[r] if fired else hl[q]
+                o = ome[r]
+                flux = vinf[r] * h + a[r] * tau[r] * o
+                o2 = o * (2.0 - o)
+                mem[q] += (vinf[r] * vinf[r] * h + 2.0 * vinf[r] * a[r] * tau[r] * o
+                           + 0.5 * a[r] * a[r] * tau[r] * o2) / m[r]
                 src[q] += ii[q] * flux
                 pp[q] += pol[q] * flux
-                vv[q] = v_end
-            if ii[q] == 0.0 and abs(vv[q]) < V_SNAP_V:
-                vv[q] = 0.0
+                t_in[q] += h
+                hl[q] -= h
+                if fired:
+                    ve = max(vv[q], v_th)
+                    rst[q] += 0.5 * c_f * (ve * ve - v_reset * v_reset)
+                    vv[q] = v_reset
+                    if cnt[q] == 0:
+                        fst[q] = t_in[q]
+                    cnt[q] += 1
+                    if alternating:  # the H-bridge flips at the reset
+                        pol[q] = -pol[q]
+                    if hl[q] > 0.0:
+                        act[n_next] = q
+                        n_next += 1
+                else:
+                    vv[q] = v_end
+            n_act = n_next
         for q in range(nc):  # scatter, in order
             j = cells[q]
-            if again[q]:  # a second crossing in the step: the loop of exact_cell
-                v1, p1, o1, cnt, fst, s1, e1, r1 = exact_cell(v0[q], st.phi[j], st.polarity[j], ii[q], dt, cst)
-                st.v[j] = v1
-                st.phi[j] = p1
-                st.polarity[j] = o1
-                st.count[j] = cnt
-                st.first[j] = fst
-            else:
-                st.v[j] = vv[q]
-                st.phi[j] = pp[q]
-                st.polarity[j] = pol[q]
-                st.count[j] = 1 if spk[q] else 0
-                t_in = 0.0
-                t_in += h1[q]
-                st.first[j] = t_in if spk[q] else math.nan
-                s1, e1, r1 = src[q], mem[q], rst[q]
+            v1 = vv[q]
+            if ii[q] == 0.0 and abs(v1) < V_SNAP_V:
+                v1 = 0.0
+            st.v[j] = v1
+            st.phi[j] = pp[q]
+            st.polarity[j] = pol[q]
+            st.count[j] = cnt[q]
+            st.first[j] = fst[q]
             if sync:
                 _sync_one(st, j, cst)
-            e_src += s1
-            e_mem += e1
-            e_rst += r1
+            e_src += src[q]
+            e_mem += mem[q]
+            e_rst += rst[q]
     return e_src, e_mem, e_rst
 
 

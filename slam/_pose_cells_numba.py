@@ -83,6 +83,19 @@ class FrameControl(NamedTuple):
     router_frac: int           # 0: float64 router; > 0: the RTL router's fractional bits
 
 
+@nb.njit(inline="always", **_OPTS)
+def _wrap_delta(x, o, n):
+    """((x - o + n // 2) % n) - n // 2 for 0 <= x, o < n (the offset on the torus, in
+    [-n // 2, n - n // 2)), without a division."""
+    d = x - o
+    h = n // 2
+    if d < -h:
+        d += n
+    elif d >= n - h:
+        d -= n
+    return d
+
+
 @nb.njit(**_OPTS)
 def read_box(rows, n_rows, shape, kernel, box, current, mark, work):
     """The crossbar read of a translation-invariant crossbar (every row holds the same
@@ -90,19 +103,31 @@ def read_box(rows, n_rows, shape, kernel, box, current, mark, work):
     spikes: each spike adds the kernel into the box, in row order, so every column sums
     the same terms in the same order as the stored-cell read (:func:`hwsim.kernels.crossbar_read`).
     Writes the sums into ``current``, lists the box's columns in ``work`` (marked); returns
-    their count, or -1 (nothing written) when the spikes span more than an axis."""
+    their count, or -1 (nothing written) when the spikes span more than an axis.
+
+    The integer work takes one division per spike and none per column (wraps by compare),
+    and the kernel's rows are added as slices (measured: 55 -> 39 us a step for 88 spikes
+    of a 24^3 network; the additions, the same in number and order, are most of the rest)."""
     nx, ny, nz = shape[0], shape[1], shape[2]
+    nyz = ny * nz
     rad = kernel.shape[0] // 2
     if n_rows == 0:
         return 0
     r0 = rows[0]
-    ox, oy, oz = r0 // (ny * nz), (r0 // nz) % ny, r0 % nz
+    ox, oy, oz = r0 // nyz, (r0 // nz) % ny, r0 % nz
     lo_x = hi_x = lo_y = hi_y = lo_z = hi_z = 0
+    dxs = np.empty(n_rows, dtype=np.int64)   # each spike's offset from the first, per axis
+    dys = np.empty(n_rows, dtype=np.int64)
+    dzs = np.empty(n_rows, dtype=np.int64)
     for q in range(n_rows):
         r = rows[q]
-        dx = (r // (ny * nz) - ox + nx // 2) % nx - nx // 2
-        dy = ((r // nz) % ny - oy + ny // 2) % ny - ny // 2
-        dz = (r % nz - oz + nz // 2) % nz - nz // 2
+        x = r // nyz
+        rem = r - x * nyz
+        y = rem // nz
+        dx = _wrap_delta(x, ox, nx)
+        dy = _wrap_delta(y, oy, ny)
+        dz = _wrap_delta(rem - y * nz, oz, nz)
+        dxs[q], dys[q], dzs[q] = dx, dy, dz
         lo_x, hi_x = min(lo_x, dx), max(hi_x, dx)
         lo_y, hi_y = min(lo_y, dy), max(hi_y, dy)
         lo_z, hi_z = min(lo_z, dz), max(hi_z, dz)
@@ -110,29 +135,38 @@ def read_box(rows, n_rows, shape, kernel, box, current, mark, work):
     if sx > nx or sy > ny or sz > nz:
         return -1
     k = 2 * rad + 1
+    k_rows = kernel.reshape(k * k, k)
     for q in range(n_rows):
-        r = rows[q]
-        bx = (r // (ny * nz) - ox + nx // 2) % nx - nx // 2 - lo_x
-        by = ((r // nz) % ny - oy + ny // 2) % ny - ny // 2 - lo_y
-        bz = (r % nz - oz + nz // 2) % nz - nz // 2 - lo_z
+        bx = dxs[q] - lo_x
+        by = dys[q] - lo_y
+        bz = dzs[q] - lo_z
         for a in range(k):
             for b in range(k):
                 base = ((bx + a) * sy + (by + b)) * sz + bz
+                seg = box[base:base + k]
+                k_row = k_rows[a * k + b]
                 for c in range(k):
-                    box[base + c] += kernel[a, b, c]
+                    seg[c] += k_row[c]
     n_work = 0
+    fx = (ox + lo_x - rad) % nx
+    fy0 = (oy + lo_y - rad) % ny
+    fz0 = (oz + lo_z - rad) % nz
     for i in range(sx):
-        fx = (ox + lo_x - rad + i) % nx
+        fy = fy0
         for j in range(sy):
-            fy = (oy + lo_y - rad + j) % ny
             base = (i * sy + j) * sz
+            f_row = (fx * ny + fy) * nz
+            fz = fz0
             for c in range(sz):
-                f = (fx * ny + fy) * nz + (oz + lo_z - rad + c) % nz
+                f = f_row + fz
                 current[f] = box[base + c]
                 box[base + c] = 0.0
                 mark[f] = True
                 work[n_work] = f
                 n_work += 1
+                fz = fz + 1 if fz + 1 < nz else 0
+            fy = fy + 1 if fy + 1 < ny else 0
+        fx = fx + 1 if fx + 1 < nx else 0
     return n_work
 
 

@@ -49,12 +49,13 @@ from scipy import ndimage
 
 from hwsim.params import check_field
 
+from ._warp_numba import warp_bilinear_nearest
 from .errors import InputError
 from .world import CameraParams
 
 __all__ = ["ODOMETRY_SOURCES", "OdometryParams", "OdometryTrack", "OdometryStream", "VisualInertialOdometry",
            "compute_odometry",
-           "phase_correlation_shift", "integrate_track"]
+           "phase_correlation_shift", "integrate_track", "warp_reference"]
 
 ODOMETRY_SOURCES = ("visual_inertial", "imu", "gps_velocity")
 
@@ -93,6 +94,13 @@ class OdometryTrack(NamedTuple):
     delta_body_m: np.ndarray      # (n, 3) displacement, body frame at mid-interval yaw
     delta_yaw_rad: np.ndarray     # (n,) yaw change
     trusted: np.ndarray           # (n,) bool: the frame's measurement was used
+
+
+def warp_reference(img: np.ndarray, matrix: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """The odometry's image warp as scipy computes it (bilinear, edges extended): the
+    reference of the compiled :func:`slam._warp_numba.warp_bilinear_nearest` that
+    :class:`VisualInertialOdometry` runs (the same doubles, tested)."""
+    return ndimage.affine_transform(img, matrix, offset=offset, order=1, mode="nearest")
 
 
 def phase_correlation_shift(a: np.ndarray, b: np.ndarray, window: np.ndarray, radius_px: float
@@ -168,8 +176,7 @@ class VisualInertialOdometry:
         zoom = max(height_m, 0.05) / max(h0, 0.05)
         c, s = math.cos(-dyaw_rad), math.sin(-dyaw_rad)
         mat = np.array([[c, -s], [s, c]]) / zoom
-        warped = ndimage.affine_transform(img, mat, offset=self._centre - mat @ self._centre, order=1,
-                                          mode="nearest")
+        warped = warp_bilinear_nearest(img, mat, self._centre - mat @ self._centre)
         h_mid = 0.5 * (height_m + h0)
         p = self.params
         radius = min((p.max_speed_m_s * dt_s + p.search_margin_m) * self.focal_px / max(h_mid, 0.05),

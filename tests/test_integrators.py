@@ -240,7 +240,7 @@ def test_batched_exact_path_equals_the_plain_loop_bit_for_bit(reset, mobility, s
 
     The cells cover each branch of exact_cell: membranes at and above V_th at the start
     (a crossing at t = 0), no current (the snap to 0 V), large currents (a second crossing
-    in the step, which the batch hands to exact_cell), fluxes past both bounds of eq. (11),
+    in the step, which takes more passes of the batch), fluxes past both bounds of eq. (11),
     both orientations; 2,000 cells by index (in a shuffled order) and by range, more
     than a chunk."""
     from hwsim import kernels as K

@@ -22,8 +22,10 @@ from hwsim.errors import MemslamError
 from slam.dataset import GroundTruth
 from slam.datasets import simulate
 from slam.errors import InputError
+from slam import odometry as odometry_module
+from slam._warp_numba import warp_bilinear_nearest
 from slam.odometry import (OdometryParams, OdometryTrack, VisualInertialOdometry, _gyro_yaw, _imu_track,
-                           compute_odometry, integrate_track, phase_correlation_shift)
+                           compute_odometry, integrate_track, phase_correlation_shift, warp_reference)
 from slam.ratslam import dataset_down_camera, simulation_config_for
 from slam.sensors import AltimeterParams, AltimeterSamples, ImuParams, ImuSamples, Odometry, gauss_markov_error
 from slam.trajectories import write_tum
@@ -438,6 +440,56 @@ def _true_track(ds):
     delta = np.zeros_like(p)
     delta[1:] = np.stack([c * dp[:, 0] + s * dp[:, 1], -s * dp[:, 0] + c * dp[:, 1], dp[:, 2]], axis=1)
     return OdometryTrack(ds.t_s, delta, np.r_[0.0, dyaw], np.ones(p.shape[0], bool))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_compiled_warp_is_scipys_bit_for_bit(seed):
+    """slam._warp_numba.warp_bilinear_nearest against scipy's affine_transform (order 1,
+    edges extended), which the odometry ran before: the same doubles in every pixel, for
+    rotations small (a frame's yaw) and large, zooms near 1 (a climb) and far from it (taps
+    past every edge), shifted centres, and images from 1 x 1 to the down camera's 320 x 240.
+    The same arithmetic in numpy is scipy's too; the ablation, each product of a tap and its
+    two weights in the other order, changes pixels: the check sees one rounding."""
+    rng = np.random.default_rng(seed)
+    for trial in range(40):
+        h, w = ((240, 320) if trial % 4 == 0 else
+                (int(rng.integers(1, 60)), int(rng.integers(1, 60))))
+        img = rng.integers(0, 256, (h, w)).astype(np.float64) / 255.0
+        ang = rng.normal(0.0, 0.05 if trial % 2 else 1.0)
+        zoom = rng.uniform(0.9, 1.1) if trial % 3 else rng.uniform(0.3, 3.0)
+        c, sn = math.cos(ang), math.sin(ang)
+        mat = np.array([[c, -sn], [sn, c]]) / zoom
+        centre = np.array([(h - 1) / 2, (w - 1) / 2]) + rng.normal(0.0, 3.0, 2)
+        off = centre - mat @ centre
+        assert np.array_equal(warp_bilinear_nearest(img, mat, off), warp_reference(img, mat, off)), (trial, h, w)
+    # the ablation: the same taps and weights with each product taken in the other order,
+    # (p w_b) w_a, not (p w_a) w_b
+    img = rng.random((240, 320))
+    mat = np.array([[math.cos(0.03), -math.sin(0.03)], [math.sin(0.03), math.cos(0.03)]]) / 1.01
+    off = np.array([119.5, 159.5]) - mat @ np.array([119.5, 159.5])
+    ii, jj = np.meshgrid(np.arange(240.0), np.arange(320.0), indexing="ij")
+    c0, c1 = off[0] + ii * mat[0, 0] + jj * mat[0, 1], off[1] + ii * mat[1, 0] + jj * mat[1, 1]
+    f0, f1 = np.floor(c0), np.floor(c1)
+    wa0, wb0 = 1.0 - (c0 - f0), 1.0 - (c1 - f1)
+    wa1, wb1 = 1.0 - wa0, 1.0 - wb0
+    a0, b0 = np.clip(f0.astype(int), 0, 239), np.clip(f1.astype(int), 0, 319)
+    a1, b1 = np.clip(f0.astype(int) + 1, 0, 239), np.clip(f1.astype(int) + 1, 0, 319)
+    same = img[a0, b0] * wa0 * wb0 + img[a0, b1] * wa0 * wb1 + img[a1, b0] * wa1 * wb0 + img[a1, b1] * wa1 * wb1
+    other = img[a0, b0] * wb0 * wa0 + img[a0, b1] * wb1 * wa0 + img[a1, b0] * wb0 * wa1 + img[a1, b1] * wb1 * wa1
+    assert np.array_equal(same, warp_reference(img, mat, off))
+    assert not np.array_equal(other, warp_reference(img, mat, off))
+
+
+def test_odometry_with_the_compiled_warp_is_the_same_track(flight, monkeypatch):
+    """The whole visual-inertial track of the test flight with scipy's warp in place of the
+    compiled one: the same doubles (the warp feeds the phase correlation, so one rounding
+    would show in a displacement)."""
+    ds, camera, track = flight
+    monkeypatch.setattr(odometry_module, "warp_bilinear_nearest", warp_reference)
+    ref = compute_odometry(ds, OdometryParams(), camera)
+    assert np.array_equal(ref.delta_body_m, track.delta_body_m)
+    assert np.array_equal(ref.trusted, track.trusted) and np.array_equal(ref.delta_yaw_rad, track.delta_yaw_rad)
+    assert track.trusted.sum() > 0.9 * track.trusted.size   # the warped images were compared
 
 
 def test_visual_inertial_odometry_is_within_its_error_budget(flight):
