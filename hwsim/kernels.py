@@ -228,8 +228,8 @@ def exact_batch(st, current, cst, idx, lo, n, sync, e_src, e_mem, e_rst):
     vectorise (IEEE-exact, so the same doubles), the calls of expm1 and log are independent
     from one cell to the next and overlap. A pass is one segment of every such cell; a
     cell leaves the passes when its segment ends without a reset or at the step's end, so
-    a cell that fires k times in the step takes k or k + 1 passes (a pose cell of a packet
-    fires up to four times in a 1 ms step). The expressions and their order are
+    a cell that fires k times in the step takes k or k + 1 passes (a spiking pose cell of a
+    packet fires 1.9 times in a 1 ms step on average, up to 5: benchmarks/bench_pose_step.py). The expressions and their order are
     exact_cell's, compiled without fast-math: tests/test_integrators.py holds the two equal
     bit for bit.
     """
