@@ -41,6 +41,7 @@ image alignment method", IEEE Conf. Cybernetics and Society (1975); hector_gazeb
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -53,7 +54,8 @@ from ._warp_numba import warp_bilinear_nearest
 from .errors import InputError
 from .world import CameraParams
 
-__all__ = ["ODOMETRY_SOURCES", "OdometryParams", "OdometryTrack", "OdometryStream", "VisualInertialOdometry",
+__all__ = ["ODOMETRY_SOURCES", "OdometryParams", "OdometryTrack", "OdometryStream", "OdometryAhead",
+           "VisualInertialOdometry",
            "compute_odometry",
            "phase_correlation_shift", "integrate_track", "warp_reference"]
 
@@ -202,6 +204,30 @@ def _gyro_yaw(imu, t_frames: np.ndarray) -> np.ndarray:
     return yaw - yaw[0]
 
 
+def _check_visual_inputs(dataset, down_camera: CameraParams | None) -> None:
+    if dataset.down_frames is None or down_camera is None:
+        raise InputError(f"{dataset.name}: [odometry] source = \"visual_inertial\" needs the downward camera "
+                         "(record it with [down_camera] enabled = true)")
+    if dataset.altimeter is None:
+        raise InputError(f"{dataset.name}: [odometry] source = \"visual_inertial\" needs the altimeter "
+                         "(altimeter.csv; simulated flights record it)")
+
+
+def _visual_rows(frames, t, h, dyaw, vo: VisualInertialOdometry, delta, trusted, on_row=None, stop=None) -> None:
+    """The visual-inertial rows of the track in the old frame's axes, frame after frame
+    (``on_row(k)`` after row k; ``stop()`` true ends the loop early)."""
+    for k in range(t.size):
+        if stop is not None and stop():
+            return
+        dt = float(t[k] - t[k - 1]) if k else 0.0
+        d, ok = vo.update(frames[k], float(h[k]), float(dyaw[k]), dt)
+        if k:
+            delta[k, :2], trusted[k] = d, ok
+            delta[k, 2] = h[k] - h[k - 1] if math.isfinite(h[k]) and math.isfinite(h[k - 1]) else 0.0
+        if on_row is not None:
+            on_row(k)
+
+
 def compute_odometry(dataset, params: OdometryParams = OdometryParams(), down_camera: CameraParams | None = None
                      ) -> OdometryTrack:
     """The odometry of a whole dataset from its sensors (:class:`OdometryTrack`)."""
@@ -213,20 +239,9 @@ def compute_odometry(dataset, params: OdometryParams = OdometryParams(), down_ca
     trusted = np.ones(n, dtype=bool)
     trusted[0] = False
     if params.source == "visual_inertial":
-        if dataset.down_frames is None or down_camera is None:
-            raise InputError(f"{dataset.name}: [odometry] source = \"visual_inertial\" needs the downward camera "
-                             "(record it with [down_camera] enabled = true)")
-        if dataset.altimeter is None:
-            raise InputError(f"{dataset.name}: [odometry] source = \"visual_inertial\" needs the altimeter "
-                             "(altimeter.csv; simulated flights record it)")
+        _check_visual_inputs(dataset, down_camera)
         h = np.interp(t, dataset.altimeter.t_s, dataset.altimeter.height_m)
-        vo = VisualInertialOdometry(down_camera, params)
-        for k in range(n):
-            dt = float(t[k] - t[k - 1]) if k else 0.0
-            d, ok = vo.update(dataset.down_frames[k], float(h[k]), float(dyaw[k]), dt)
-            if k:
-                delta[k, :2], trusted[k] = d, ok
-                delta[k, 2] = h[k] - h[k - 1] if math.isfinite(h[k]) and math.isfinite(h[k - 1]) else 0.0
+        _visual_rows(dataset.down_frames, t, h, dyaw, VisualInertialOdometry(down_camera, params), delta, trusted)
         # the image displacement is in the old frame's axes: turn it to mid-interval
         delta[:, :2] = _rotate2(delta[:, :2], -0.5 * dyaw)
     elif params.source == "gps_velocity":
@@ -237,6 +252,92 @@ def compute_odometry(dataset, params: OdometryParams = OdometryParams(), down_ca
     else:  # imu
         delta = _imu_track(dataset.imu, t, yaw)
     return OdometryTrack(t.copy(), delta, dyaw, trusted)
+
+
+class OdometryAhead:
+    """:func:`compute_odometry` of a dataset on a thread of its own, ahead of the loop that
+    reads it: :meth:`row` waits for frame k's row and returns it, :meth:`track` the whole
+    track. The same operations as :func:`compute_odometry` (the track is its track bit for
+    bit; each row is the track's row: the turn to mid-interval takes the cos and sin that
+    ``_rotate2`` takes of the whole flight, then the same products and sums per element;
+    tested). The image motion is the odometry's largest part, and the loop's main thread
+    waits for the (x', y', z') network in each frame: there the odometry of the next frames
+    runs (docs/design.md#frame-data-flow). Sources other than ``"visual_inertial"`` are
+    computed at once. An error of the odometry (a bad down image) is raised by the
+    :meth:`row` of its frame or a later one; :meth:`close` ends the thread early.
+    """
+
+    def __init__(self, dataset, params: OdometryParams, down_camera: CameraParams | None) -> None:
+        t = dataset.t_s
+        self._t = t
+        self._track: OdometryTrack | None = None
+        self._thread: threading.Thread | None = None
+        if params.source != "visual_inertial":
+            self._track = compute_odometry(dataset, params, down_camera)
+            return
+        _check_visual_inputs(dataset, down_camera)
+        yaw = _gyro_yaw(dataset.imu, t)
+        n = t.size
+        self._dyaw = np.concatenate([[0.0], np.diff(yaw)])
+        h = np.interp(t, dataset.altimeter.t_s, dataset.altimeter.height_m)
+        ang = -0.5 * self._dyaw
+        self._cos, self._sin = np.cos(ang), np.sin(ang)      # as _rotate2(delta, ang) takes them
+        self._delta = np.zeros((n, 3))
+        self._trusted = np.ones(n, dtype=bool)
+        self._trusted[0] = False
+        self._done = 0
+        self._error: BaseException | None = None
+        self._stop = False
+        self._cond = threading.Condition()
+        vo = VisualInertialOdometry(down_camera, params)
+        args = (dataset.down_frames, t, h, self._dyaw, vo, self._delta, self._trusted, self._published,
+                lambda: self._stop)
+        self._thread = threading.Thread(target=self._run, args=args, name="memslam-odometry", daemon=True)
+        self._thread.start()
+
+    def _run(self, *args) -> None:
+        try:
+            _visual_rows(*args)
+        except BaseException as exc:  # handed to the reader: raised by row() or track()
+            with self._cond:
+                self._error = exc
+                self._cond.notify_all()
+
+    def _published(self, k: int) -> None:
+        with self._cond:
+            self._done = k + 1
+            self._cond.notify_all()
+
+    def _wait(self, k: int) -> None:
+        with self._cond:
+            self._cond.wait_for(lambda: self._done > k or self._error is not None)
+            if self._done <= k:
+                raise self._error
+
+    def row(self, k: int) -> tuple[np.ndarray, float]:
+        """Frame k's displacement (3,) and yaw change: the track's row k."""
+        if self._track is not None:
+            return self._track.delta_body_m[k], float(self._track.delta_yaw_rad[k])
+        self._wait(k)
+        x, y, z = self._delta[k]
+        c, s = self._cos[k], self._sin[k]
+        return np.array([c * x - s * y, s * x + c * y, z]), float(self._dyaw[k])
+
+    def track(self) -> OdometryTrack:
+        """The whole track, :func:`compute_odometry`'s (waits for the last frame)."""
+        if self._track is None:
+            self._wait(self._t.size - 1)
+            self._thread.join()
+            delta = self._delta.copy()
+            delta[:, :2] = _rotate2(delta[:, :2], -0.5 * self._dyaw)
+            self._track = OdometryTrack(self._t.copy(), delta, self._dyaw, self._trusted)
+        return self._track
+
+    def close(self) -> None:
+        """End the thread (after its current frame)."""
+        self._stop = True
+        if self._thread is not None:
+            self._thread.join()
 
 
 class OdometryStream:

@@ -42,7 +42,8 @@ from .dataset import Dataset
 from .errors import InputError
 from .experience_map import ExperienceMap, ExperienceMapParams
 from .local_view import LocalView, LocalViewParams, ViewResult
-from .odometry import OdometryParams, OdometryStream, OdometryTrack, compute_odometry, integrate_track
+from .odometry import (OdometryAhead, OdometryParams, OdometryStream, OdometryTrack, compute_odometry,
+                       integrate_track)
 from .pose_cells import FrameActivity, PoseCellNetwork, PoseCellParams
 from .world import DOWN_CAMERA, CameraParams
 
@@ -602,8 +603,10 @@ def run_ratslam(dataset, config: RatSlamConfig | None = None, progress: bool = F
     them and whose odometry is computed frame by frame (:class:`slam.odometry.OdometryStream`):
     the same run (tested), in memory that does not grow with the flight's frames; its wall
     time then includes the rendering (``timing_s["render"]``).
-    ``overlap`` runs the (x', y', z') network beside the view (RatSlam's ``overlap``); the
-    results are the same as without it (tested).
+    ``overlap`` runs the (x', y', z') network beside the view (RatSlam's ``overlap``) and a
+    dataset's odometry on a thread ahead of the loop (:class:`slam.odometry.OdometryAhead`;
+    ``timing_s["odometry"]`` is then the loop's wait for it); the results are the same as
+    without it (tested).
     """
     cfg = config if config is not None else RatSlamConfig()
     t_wall = time.perf_counter()
@@ -615,7 +618,12 @@ def run_ratslam(dataset, config: RatSlamConfig | None = None, progress: bool = F
         track = None
     else:
         down_cam = dataset_down_camera(dataset)
-        track = compute_odometry(dataset, cfg.odometry, down_cam)
+        if overlap:   # the odometry on a thread of its own, ahead of the loop (the same track)
+            ahead = OdometryAhead(dataset, cfg.odometry, down_cam)
+            track = None
+        else:
+            ahead = None
+            track = compute_odometry(dataset, cfg.odometry, down_cam)
     t_odo = time.perf_counter() - t_wall
     slam = RatSlam(cfg, start_xyz_m=gt_xyz[0], start_yaw_rad=float(gt_yaw[0]), down_camera=down_cam,
                    overlap=overlap, population=population)
@@ -647,17 +655,25 @@ def run_ratslam(dataset, config: RatSlamConfig | None = None, progress: bool = F
                 frame = FrameInput(image, down_image if use_down else None, float(t[i] - t[i - 1]) if i else 0.0,
                                    delta, dyaw)
             else:
+                if ahead is not None:
+                    delta, dyaw = ahead.row(i)
+                    timing["odometry"] += time.perf_counter() - t_frame   # waiting for it
+                else:
+                    delta, dyaw = track.delta_body_m[i], float(track.delta_yaw_rad[i])
                 frame = FrameInput(dataset.frames[i], None if down is None else down[i],
-                                   float(t[i] - t[i - 1]) if i else 0.0, track.delta_body_m[i],
-                                   float(track.delta_yaw_rad[i]))
+                                   float(t[i] - t[i - 1]) if i else 0.0, delta, dyaw)
             est_xyz[i], est_yaw[i] = slam.process_frame(frame, timing)
             frame_wall[i] = time.perf_counter() - t_frame
     finally:
         slam.close()
         if streamed:
             images.close()
+        elif ahead is not None:
+            ahead.close()   # ends its thread if the loop stopped early
     if streamed:
         track = odometry.track()
+    elif ahead is not None:
+        track = ahead.track()
     odo_xyz, odo_yaw = integrate_track(track, gt_xyz[0], float(gt_yaw[0]))
     wall = time.perf_counter() - t_wall
     flight = float(t[-1] - t[0]) if n > 1 else 0.0

@@ -377,14 +377,65 @@ def test_rtl_periphery_gives_the_float_run(short_run):
 
 
 def test_overlapped_networks_give_the_same_run(short_flight):
-    """run_ratslam's two-thread pipeline (the (x', y', z') network a frame behind on a worker)
-    against the plain sequential loop: the same estimate, spikes, counters and energy."""
+    """run_ratslam's pipeline (the (x', y', z') network on a worker beside the view, the
+    odometry on a thread ahead of the loop: slam.odometry.OdometryAhead) against the plain
+    sequential loop: the same estimate, odometry, spikes, counters and energy."""
     ds = simulate(str(short_flight), seed=2, config=SIM, progress=False)
     a = run_ratslam(ds, overlap=False)
     b = run_ratslam(ds, overlap=True)
     assert np.array_equal(a.estimate_xyz_m, b.estimate_xyz_m) and np.array_equal(a.estimate_yaw_rad, b.estimate_yaw_rad)
     assert a.metrics["spikes"] == b.metrics["spikes"] > 0
     assert a.counters.to_dict() == b.counters.to_dict()
+    assert np.array_equal(a.odometry_xyz_m, b.odometry_xyz_m) and np.array_equal(a.odometry_yaw_rad, b.odometry_yaw_rad)
+
+
+def test_odometry_ahead_is_the_track_row_by_row(short_flight, monkeypatch):
+    """slam.odometry.OdometryAhead, compute_odometry on a thread ahead of the loop: each row
+    it hands the loop is compute_odometry's row bit for bit (the turn to mid-interval taken
+    per element), and its track is compute_odometry's, for every source. An error of the
+    odometry in frame 20 is raised by row 20 with compute_odometry's message, not before and not
+    lost; close() ends and joins the thread."""
+    from dataclasses import replace as dc_replace
+
+    from slam.odometry import OdometryAhead, VisualInertialOdometry, compute_odometry
+
+    ds = simulate(str(short_flight), seed=3, config=SIM, progress=False)
+    for source in ("visual_inertial", "imu", "gps_velocity"):
+        params = OdometryParams(source=source)
+        whole = compute_odometry(ds, params, SIM.down_camera)
+        ahead = OdometryAhead(ds, params, SIM.down_camera)
+        for k in range(len(ds)):
+            delta, dyaw = ahead.row(k)
+            assert np.array_equal(delta, whole.delta_body_m[k]) and dyaw == whole.delta_yaw_rad[k], (source, k)
+        for x, y in zip(whole, ahead.track()):
+            assert np.array_equal(x, y), source
+        ahead.close()
+    frames = ds.down_frames.copy()
+    frames[20] = 0
+    bad = dc_replace(ds, down_frames=frames)
+    params = OdometryParams()
+    update = VisualInertialOdometry.update
+
+    def refuse_blank(self, image, *args):   # a frame the odometry cannot take
+        if not np.any(image):
+            raise InputError("odometry: a blank down image")
+        return update(self, image, *args)
+
+    monkeypatch.setattr(VisualInertialOdometry, "update", refuse_blank)
+    with pytest.raises(InputError) as want:
+        compute_odometry(bad, params, SIM.down_camera)
+    ahead = OdometryAhead(bad, params, SIM.down_camera)
+    for k in range(20):
+        ahead.row(k)
+    with pytest.raises(InputError) as got:
+        ahead.row(20)
+    assert str(got.value) == str(want.value)
+    with pytest.raises(InputError):
+        ahead.track()
+    early = OdometryAhead(ds, params, SIM.down_camera)
+    early.row(3)
+    early.close()    # as run_ratslam's loop does when a frame raises
+    assert not early._thread.is_alive()
 
 
 @pytest.mark.parametrize("flight", ["short", "home"])
