@@ -8,7 +8,10 @@ flown for 30 frames at 1 m/s forward (3,000 steps, so the packet, its gain and i
 memristors are those of a flight); then, on the state of its last step, each part of
 :func:`slam._pose_cells_numba.run_frame` is called alone, on a copy of the state restored
 after every call, and timed as the best of ``--repeats`` rounds of ``--calls`` calls
-(this machine's speed varies with its load by 20-50 % from one minute to the next):
+(this machine's speed varies with its load by 20-50 % from one minute to the next); these
+times include Python's call into numba (a few us: every array of the arguments is
+unboxed), so the box read and the tile counters are also timed inside a compiled loop
+(``*_inside_us``), and a whole frame's step is the number that adds up:
 
 - the box read of the step's spikes (:func:`slam._pose_cells_numba.read_box`) against the
   stored-cell read it equals (:func:`hwsim.kernels.crossbar_read_columns`);
@@ -35,6 +38,7 @@ import platform
 import time
 from pathlib import Path
 
+import numba as nb
 import numpy as np
 
 from hwsim.io import atomic_write_text
@@ -45,6 +49,30 @@ from slam._warp_numba import warp_bilinear_nearest
 from slam.odometry import warp_reference
 from slam.pose_cells import PoseCellNetwork
 from slam.ratslam import RatSlamConfig
+
+
+@nb.njit(cache=False)
+def _read_box_n(n, rows, shape, kernel, box, current, mark, work):
+    for _ in range(n):
+        read_box(rows, rows.size, shape, kernel, box, current, mark, work)
+
+
+@nb.njit(cache=False)
+def _mark_tiles_n(n, rows, xb, stamp0):
+    for i in range(n):
+        crossbar_mark_tiles(rows, rows.size, xb, stamp0 + i)
+
+
+def inside_us(fn, repeats: int, calls: int) -> float:
+    """The best over ``repeats`` rounds of ``fn(calls)`` (a compiled loop of ``calls`` calls),
+    per call (us): the part without Python's call into numba (a few us for these arguments)."""
+    fn(1)
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn(calls)
+        best = min(best, (time.perf_counter() - t0) / calls)
+    return 1e6 * best
 
 
 def best_us(fn, repeats: int, calls: int, after=None) -> float:
@@ -111,6 +139,12 @@ def main() -> None:
         crossbar_mark_tiles(rows, rows.size, xb, stamp[0])
 
     t["crossbar_mark_tiles_us"] = best_us(mark_tiles, r, c)
+    # the same three inside a compiled loop: without the call from Python
+    t["read_box_inside_us"] = inside_us(lambda k: _read_box_n(k, rows, net._n_i, net._dense_kernel, net._box,
+                                                              current, mark, work), r, c)
+    clear()
+    t["crossbar_mark_tiles_inside_us"] = inside_us(lambda k: _mark_tiles_n(k, rows, xb, stamp.__setitem__(0, stamp[0] + k)
+                                                                          or stamp[0] - k + 1), r, c)
     # the step's input as run_frame makes it: gain, offset, rectification
     cur = np.maximum(sums * net._amps_per_siemens * net.gain + p.bias_a - p.global_inh_a_per_spike * rows.size, 0.0)
     st, cst = net.pop.state(), net.pop.constants
