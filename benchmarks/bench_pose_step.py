@@ -139,12 +139,16 @@ def main() -> None:
         crossbar_mark_tiles(rows, rows.size, xb, stamp[0])
 
     t["crossbar_mark_tiles_us"] = best_us(mark_tiles, r, c)
-    # the same three inside a compiled loop: without the call from Python
+    # the same two inside a compiled loop: without the call from Python
     t["read_box_inside_us"] = inside_us(lambda k: _read_box_n(k, rows, net._n_i, net._dense_kernel, net._box,
                                                               current, mark, work), r, c)
     clear()
-    t["crossbar_mark_tiles_inside_us"] = inside_us(lambda k: _mark_tiles_n(k, rows, xb, stamp.__setitem__(0, stamp[0] + k)
-                                                                          or stamp[0] - k + 1), r, c)
+
+    def mark_tiles_inside(k):   # k reads, each with a stamp of its own
+        _mark_tiles_n(k, rows, xb, stamp[0] + 1)
+        stamp[0] += k
+
+    t["crossbar_mark_tiles_inside_us"] = inside_us(mark_tiles_inside, r, c)
     # the step's input as run_frame makes it: gain, offset, rectification
     cur = np.maximum(sums * net._amps_per_siemens * net.gain + p.bias_a - p.global_inh_a_per_spike * rows.size, 0.0)
     st, cst = net.pop.state(), net.pop.constants

@@ -229,9 +229,9 @@ def exact_batch(st, current, cst, idx, lo, n, sync, e_src, e_mem, e_rst):
     from one cell to the next and overlap. A pass is one segment of every such cell; a
     cell leaves the passes when its segment ends without a reset or at the step's end, so
     a cell that fires k times in the step takes k or k + 1 passes (a spiking pose cell of a
-    packet fires 1.9 times in a 1 ms step on average, up to 5: benchmarks/bench_pose_step.py). The expressions and their order are
-    exact_cell's, compiled without fast-math: tests/test_integrators.py holds the two equal
-    bit for bit.
+    packet fires 1.9 times in a 1 ms step on average, up to 5: benchmarks/bench_pose_step.py).
+    The expressions and their order are exact_cell's, compiled without fast-math:
+    tests/test_integrators.py holds the two equal bit for bit.
     """
     c_f, v_th, v_reset = cst.c_f, cst.v_th_v, cst.v_reset_v
     m0, k, r_on, r_off = cst.m0_ohm, cst.k_ohm_per_c, cst.r_on_ohm, cst.r_off_ohm
