@@ -206,7 +206,7 @@ def exact_cell(vv, pp, pol, ii, h_left, cst):
     return vv, pp, pol, cnt, fst, src, mem, rst
 
 
-# cells per chunk of :func:`exact_batch`: its scratch arrays (19 x 8 bytes per cell) stay
+# cells per chunk of :func:`exact_batch`: its scratch arrays (20 x 8 bytes per cell) stay
 # in the first-level cache
 _CHUNK = 128
 
@@ -245,8 +245,8 @@ def exact_batch(st, current, cst, idx, lo, n, sync, e_src, e_mem, e_rst):
     cnt = np.empty(_CHUNK, dtype=np.int64)
     fst, src, mem, rst = np.empty(_CHUNK), np.empty(_CHUNK), np.empty(_CHUNK), np.empty(_CHUNK)
     # per active cell of a pass: the segment's values
-    m, tau, vinf, a, ome, h1 = (np.empty(_CHUNK), np.empty(_CHUNK), np.empty(_CHUNK), np.empty(_CHUNK),
-                                np.empty(_CHUNK), np.empty(_CHUNK))
+    m, tau, vinf, a, ome, vend, h1 = (np.empty(_CHUNK), np.empty(_CHUNK), np.empty(_CHUNK), np.empty(_CHUNK),
+                                      np.empty(_CHUNK), np.empty(_CHUNK), np.empty(_CHUNK))
     spk = np.empty(_CHUNK, dtype=np.bool_)
     for c0 in range(0, n, _CHUNK):
         nc = min(_CHUNK, n - c0)
@@ -283,8 +283,9 @@ def exact_batch(st, current, cst, idx, lo, n, sync, e_src, e_mem, e_rst):
             for r in range(n_act):
                 q = act[r]
                 v_end = vinf[r] + a[r] * (1.0 - ome[r])
+                vend[r] = v_end
                 spk[r] = v_end >= v_th or vv[q] >= v_th
-                h1[r] = v_end   # the segment's end voltage until the crossing pass
+                h1[r] = hl[q]
             for r in range(n_act):  # the crossing: its time (log) and the decay up to it (expm1)
                 q = act[r]
                 if spk[r]:
@@ -296,8 +297,7 @@ def exact_batch(st, current, cst, idx, lo, n, sync, e_src, e_mem, e_rst):
             for r in range(n_act):  # the segment's flux and energies; the reset
                 q = act[r]
                 fired = spk[r]
-                v_end = h1[r]
-                h = h1[r] if fired else hl[q]
+                h = h1[r]
                 o = ome[r]
                 flux = vinf[r] * h + a[r] * tau[r] * o
                 o2 = o * (2.0 - o)
@@ -320,7 +320,7 @@ def exact_batch(st, current, cst, idx, lo, n, sync, e_src, e_mem, e_rst):
                         act[n_next] = q
                         n_next += 1
                 else:
-                    vv[q] = v_end
+                    vv[q] = vend[r]
             n_act = n_next
         for q in range(nc):  # scatter, in order
             j = cells[q]

@@ -204,28 +204,15 @@ def _gyro_yaw(imu, t_frames: np.ndarray) -> np.ndarray:
     return yaw - yaw[0]
 
 
-def _check_visual_inputs(dataset, down_camera: CameraParams | None) -> None:
-    if dataset.down_frames is None or down_camera is None:
-        raise InputError(f"{dataset.name}: [odometry] source = \"visual_inertial\" needs the downward camera "
+def _check_visual_inputs(name: str, has_down_frames: bool, down_camera: CameraParams | None,
+                         altimeter) -> None:
+    """The visual-inertial source needs the downward camera's frames and the altimeter."""
+    if not has_down_frames or down_camera is None:
+        raise InputError(f"{name}: [odometry] source = \"visual_inertial\" needs the downward camera "
                          "(record it with [down_camera] enabled = true)")
-    if dataset.altimeter is None:
-        raise InputError(f"{dataset.name}: [odometry] source = \"visual_inertial\" needs the altimeter "
+    if altimeter is None:
+        raise InputError(f"{name}: [odometry] source = \"visual_inertial\" needs the altimeter "
                          "(altimeter.csv; simulated flights record it)")
-
-
-def _visual_rows(frames, t, h, dyaw, vo: VisualInertialOdometry, delta, trusted, on_row=None, stop=None) -> None:
-    """The visual-inertial rows of the track in the old frame's axes, frame after frame
-    (``on_row(k)`` after row k; ``stop()`` true ends the loop early)."""
-    for k in range(t.size):
-        if stop is not None and stop():
-            return
-        dt = float(t[k] - t[k - 1]) if k else 0.0
-        d, ok = vo.update(frames[k], float(h[k]), float(dyaw[k]), dt)
-        if k:
-            delta[k, :2], trusted[k] = d, ok
-            delta[k, 2] = h[k] - h[k - 1] if math.isfinite(h[k]) and math.isfinite(h[k - 1]) else 0.0
-        if on_row is not None:
-            on_row(k)
 
 
 def compute_odometry(dataset, params: OdometryParams = OdometryParams(), down_camera: CameraParams | None = None
@@ -239,9 +226,15 @@ def compute_odometry(dataset, params: OdometryParams = OdometryParams(), down_ca
     trusted = np.ones(n, dtype=bool)
     trusted[0] = False
     if params.source == "visual_inertial":
-        _check_visual_inputs(dataset, down_camera)
+        _check_visual_inputs(dataset.name, dataset.down_frames is not None, down_camera, dataset.altimeter)
         h = np.interp(t, dataset.altimeter.t_s, dataset.altimeter.height_m)
-        _visual_rows(dataset.down_frames, t, h, dyaw, VisualInertialOdometry(down_camera, params), delta, trusted)
+        vo = VisualInertialOdometry(down_camera, params)
+        for k in range(n):
+            dt = float(t[k] - t[k - 1]) if k else 0.0
+            d, ok = vo.update(dataset.down_frames[k], float(h[k]), float(dyaw[k]), dt)
+            if k:
+                delta[k, :2], trusted[k] = d, ok
+                delta[k, 2] = h[k] - h[k - 1] if math.isfinite(h[k]) and math.isfinite(h[k - 1]) else 0.0
         # the image displacement is in the old frame's axes: turn it to mid-interval
         delta[:, :2] = _rotate2(delta[:, :2], -0.5 * dyaw)
     elif params.source == "gps_velocity":
@@ -255,89 +248,58 @@ def compute_odometry(dataset, params: OdometryParams = OdometryParams(), down_ca
 
 
 class OdometryAhead:
-    """:func:`compute_odometry` of a dataset on a thread of its own, ahead of the loop that
-    reads it: :meth:`row` waits for frame k's row and returns it, :meth:`track` the whole
-    track. The same operations as :func:`compute_odometry` (the track is its track bit for
-    bit; each row is the track's row: the turn to mid-interval takes the cos and sin that
-    ``_rotate2`` takes of the whole flight, then the same products and sums per element;
-    tested). The image motion is the odometry's largest part, and the loop's main thread
-    waits for the (x', y', z') network in each frame: there the odometry of the next frames
-    runs (docs/design.md#frame-data-flow). Sources other than ``"visual_inertial"`` are
-    computed at once. An error of the odometry (a bad down image) is raised by the
-    :meth:`row` of its frame or a later one; :meth:`close` ends the thread early.
+    """:class:`OdometryStream` over a dataset's down frames on a thread of its own, ahead of
+    the loop that reads it: :meth:`row` waits for frame k's row and returns it, :meth:`track`
+    the whole track (:func:`compute_odometry`'s, as the stream's is; tested). The image
+    motion is the odometry's largest part, and the loop's main thread waits for the
+    (x', y', z') network in each frame: there the odometry of the next frames runs
+    (docs/design.md#frame-data-flow). An error of the odometry (a bad down image) is raised
+    by the :meth:`row` of its frame or a later one; :meth:`close` ends the thread early.
     """
 
     def __init__(self, dataset, params: OdometryParams, down_camera: CameraParams | None) -> None:
-        t = dataset.t_s
-        self._t = t
-        self._track: OdometryTrack | None = None
-        self._thread: threading.Thread | None = None
-        if params.source != "visual_inertial":
-            self._track = compute_odometry(dataset, params, down_camera)
-            return
-        _check_visual_inputs(dataset, down_camera)
-        yaw = _gyro_yaw(dataset.imu, t)
-        n = t.size
-        self._dyaw = np.concatenate([[0.0], np.diff(yaw)])
-        h = np.interp(t, dataset.altimeter.t_s, dataset.altimeter.height_m)
-        ang = -0.5 * self._dyaw
-        self._cos, self._sin = np.cos(ang), np.sin(ang)      # as _rotate2(delta, ang) takes them
-        self._delta = np.zeros((n, 3))
-        self._trusted = np.ones(n, dtype=bool)
-        self._trusted[0] = False
-        self._done = 0
+        self._stream = OdometryStream(dataset, params, down_camera, dataset.down_frames is not None)
+        self._n = dataset.t_s.size
+        self._rows: list[tuple[np.ndarray, float]] = []
         self._error: BaseException | None = None
         self._stop = False
         self._cond = threading.Condition()
-        vo = VisualInertialOdometry(down_camera, params)
-        args = (dataset.down_frames, t, h, self._dyaw, vo, self._delta, self._trusted, self._published,
-                lambda: self._stop)
-        self._thread = threading.Thread(target=self._run, args=args, name="memslam-odometry", daemon=True)
+        self._thread = threading.Thread(target=self._run, args=(dataset.down_frames,), name="memslam-odometry",
+                                        daemon=True)
         self._thread.start()
 
-    def _run(self, *args) -> None:
+    def _run(self, frames) -> None:
         try:
-            _visual_rows(*args)
+            for k in range(self._n):
+                if self._stop:
+                    return
+                delta, dyaw = self._stream.step(k, None if frames is None else frames[k])
+                with self._cond:
+                    self._rows.append((delta.copy(), dyaw))
+                    self._cond.notify_all()
         except BaseException as exc:  # handed to the reader: raised by row() or track()
             with self._cond:
                 self._error = exc
                 self._cond.notify_all()
 
-    def _published(self, k: int) -> None:
-        with self._cond:
-            self._done = k + 1
-            self._cond.notify_all()
-
-    def _wait(self, k: int) -> None:
-        with self._cond:
-            self._cond.wait_for(lambda: self._done > k or self._error is not None)
-            if self._done <= k:
-                raise self._error
-
     def row(self, k: int) -> tuple[np.ndarray, float]:
         """Frame k's displacement (3,) and yaw change: the track's row k."""
-        if self._track is not None:
-            return self._track.delta_body_m[k], float(self._track.delta_yaw_rad[k])
-        self._wait(k)
-        x, y, z = self._delta[k]
-        c, s = self._cos[k], self._sin[k]
-        return np.array([c * x - s * y, s * x + c * y, z]), float(self._dyaw[k])
+        with self._cond:
+            self._cond.wait_for(lambda: len(self._rows) > k or self._error is not None)
+            if len(self._rows) <= k:
+                raise self._error
+            return self._rows[k]
 
     def track(self) -> OdometryTrack:
-        """The whole track, :func:`compute_odometry`'s (waits for the last frame)."""
-        if self._track is None:
-            self._wait(self._t.size - 1)
-            self._thread.join()
-            delta = self._delta.copy()
-            delta[:, :2] = _rotate2(delta[:, :2], -0.5 * self._dyaw)
-            self._track = OdometryTrack(self._t.copy(), delta, self._dyaw, self._trusted)
-        return self._track
+        """The whole track (waits for the last frame)."""
+        self.row(self._n - 1)
+        self._thread.join()
+        return self._stream.track()
 
     def close(self) -> None:
         """End the thread (after its current frame)."""
         self._stop = True
-        if self._thread is not None:
-            self._thread.join()
+        self._thread.join()
 
 
 class OdometryStream:
@@ -361,12 +323,7 @@ class OdometryStream:
         if params.source != "visual_inertial":
             self._track = compute_odometry(source, params, down_camera)
             return
-        if not has_down_frames or down_camera is None:
-            raise InputError(f"{source.name}: [odometry] source = \"visual_inertial\" needs the downward camera "
-                             "(record it with [down_camera] enabled = true)")
-        if source.altimeter is None:
-            raise InputError(f"{source.name}: [odometry] source = \"visual_inertial\" needs the altimeter "
-                             "(altimeter.csv; simulated flights record it)")
+        _check_visual_inputs(source.name, has_down_frames, down_camera, source.altimeter)
         yaw = _gyro_yaw(source.imu, t)
         self._dyaw = np.concatenate([[0.0], np.diff(yaw)])
         self._h = np.interp(t, source.altimeter.t_s, source.altimeter.height_m)

@@ -390,9 +390,9 @@ def test_overlapped_networks_give_the_same_run(short_flight):
 
 
 def test_odometry_ahead_is_the_track_row_by_row(short_flight, monkeypatch):
-    """slam.odometry.OdometryAhead, compute_odometry on a thread ahead of the loop: each row
-    it hands the loop is compute_odometry's row bit for bit (the turn to mid-interval taken
-    per element), and its track is compute_odometry's, for every source. An error of the
+    """slam.odometry.OdometryAhead, the odometry stream on a thread ahead of the loop: each
+    row it hands the loop is compute_odometry's row bit for bit, and its track is
+    compute_odometry's, for every source. An error of the
     odometry in frame 20 is raised by row 20 with compute_odometry's message, not before and not
     lost; close() ends and joins the thread."""
     from dataclasses import replace as dc_replace
