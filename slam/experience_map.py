@@ -361,6 +361,13 @@ class ExperienceMap:
         """Map positions of the experiences (n, 3), a copy."""
         return self._xyz[: self._n].copy()
 
+    def positions_of(self, ids: Sequence[int]) -> np.ndarray:
+        """Map positions (k, 3) of the experiences ``ids`` as they are now (relaxed), a copy."""
+        idx = np.asarray(ids, dtype=np.intp).reshape(-1)
+        if idx.size and not (0 <= idx.min() and idx.max() < self._n):
+            raise InputError(f"experience map: no experience among ids {idx.tolist()} (have {self._n})")
+        return self._xyz[idx]
+
     @property
     def yaw_rad(self) -> np.ndarray:
         """Map yaw of the experiences (n,), a copy."""

@@ -65,13 +65,26 @@ class RatSlamParams:
     inject_familiar_views : a familiar view injects into the pose cells (eq. 26).
     inject_min_age_templates : only templates older than this many newer ones inject (the
         template of the place just left is familiar too).
-    inject_max_cells : a view injects only into a packet within this many cells (on the
-        (x', y') torus) of the place it was linked at: a look-alike place farther away
-        must not drag it. 2 cells = half the default world's ground period (4 m) at 1 m
-        cells: a place one period away looks the same, and with the packet's error e it
-        appears 4 - e cells off, so the gate must stay below 4 m minus the largest error
-        expected (the hover flight: e = 0.8 m made a 3.5-cell gate take a look-alike
-        place 3.98 m away; docs/design.md#view-calibration).
+    inject_max_map_m : of the templates a familiar view matches, the one whose link lies
+        nearest the estimate in the map injects, if within this (m, on x, y). Where a link
+        lies: the experience the loop was at when the template was made, where the map has
+        it now (relaxed). In a repetitive world a template is a texture phase, and its
+        look-alikes lie a ground period (4 m) apart; the map's estimate, kept within
+        0.2-0.7 m of the truth by the closures, tells them apart where the packet, which
+        slips, did not: choosing by the packet (the loop before) let a packet a cell off
+        take the look-alike beside it and stay registered a period off, and the map then
+        grew with the flight time (laps, seed 3: 2,791 experiences, up to 24 % in a minute
+        after the fifth; chosen by the map 1,156 and 8.4 %). 2 m: half the ground period,
+        as the map's own match gate (``ExperienceMapParams.max_match_distance_m``)
+        (docs/design.md#map-chooses-the-view).
+    inject_max_cells : and only into a packet within this many cells (on the (x', y')
+        torus) of the place the template was linked at. ``inf`` (the default): no gate, a
+        packet that slipped is pulled back to where its views were learnt (RatSlam's
+        relocalisation), because the map already refused the look-alikes. 2 was the gate
+        while the packet chose among the look-alikes (half the ground period at 1 m cells;
+        the hover flight's e = 0.8 m made 3.5 cells take a look-alike place 3.98 m away);
+        with the map choosing, the 2-cell gate shut a slipped packet out of every view
+        (docs/design.md#repeated-laps).
     inject_max_z_cells : and within this many cells on z'. A gate of its own, not a part
         of one distance over (x', y', z'): the packet's z' can slip by a cell while the
         drone holds its height (laps flight, seed 0: at 357-359 s, after a corner, with no
@@ -99,7 +112,8 @@ class RatSlamParams:
     cell_size_m: float = 1.0
     inject_familiar_views: bool = True
     inject_min_age_templates: int = 10
-    inject_max_cells: float = 2.0
+    inject_max_map_m: float = 2.0
+    inject_max_cells: float = math.inf
     inject_max_z_cells: float = 1.5
     inject_max_height_m: float = 0.5
     heading_gain: float = 0.3
@@ -112,7 +126,11 @@ class RatSlamParams:
         check_field(self, "inject_familiar_views", check_bool)
         check_field(self, "inject_min_age_templates", check_integer, minimum=0)
         check_field(self, "heading_gain", nonneg=True)
-        check_field(self, "inject_max_cells", positive=True)
+        check_field(self, "inject_max_map_m", positive=True)
+        if isinstance(self.inject_max_cells, bool) or not isinstance(self.inject_max_cells, (int, float)) \
+                or not self.inject_max_cells > 0:
+            raise InputError(f"RatSlamParams.inject_max_cells: must be > 0 (inf: no gate), got {self.inject_max_cells!r}")
+        object.__setattr__(self, "inject_max_cells", float(self.inject_max_cells))
         check_field(self, "inject_max_z_cells", positive=True)
         check_field(self, "inject_max_height_m", positive=True)
         check_field(self, "max_heading_offset_deg", nonneg=True)
@@ -282,6 +300,8 @@ class RatSlam:
         self._link_pose: dict[int, NDArray[np.float64]] = {}   # P where each view was linked
         self._link_yaw: dict[int, float] = {}   # the estimate's heading when each was linked (rad)
         self._link_height: dict[int, float] = {}   # the estimate's height when each was linked (m)
+        self._link_experience: dict[int, int] = {}   # the experience the loop was at then (-1: none yet)
+        self._link_xyz: dict[int, NDArray[np.float64]] = {}   # the estimate then (m)
         self.split_frames = {"pose_cells_xyz": 0, "pose_cells_yaw": 0}
         self.views_injected = 0
         self.heading_corrections = 0
@@ -333,39 +353,51 @@ class RatSlam:
     def _injections(self, mid_turn_rad: float = 0.0) -> tuple[Any, Any]:
         """The familiar view of the last frame, as injections into both networks (eq. 26).
 
-        Of the templates the view matches (its look-alikes, ``ViewResult.matches``), the one
-        linked nearest to the (x', y', z') packet injects, if within ``inject_max_cells`` of
-        it on (x', y') and ``inject_max_z_cells`` on z', and learnt within
-        ``inject_max_height_m`` of the estimate's height now: in a repetitive world the best
-        match of eq. (13) is any place a ground period away, the packet says which
-        (docs/design.md#look-alike-views). Both networks take the cells linked to that
-        template, the heading network's moved on theta' by the drone's turn since they were
-        learnt (:meth:`_inject_links`)."""
+        Of the templates the view matches (its look-alikes, ``ViewResult.matches``, within
+        the threshold) and learnt within ``inject_max_height_m`` of the estimate's height
+        now, the one whose link lies nearest the estimate in the map injects, if within
+        ``inject_max_map_m`` of it: in a repetitive world the best match of eq. (13) is any
+        place a ground period away, and the map says which (docs/design.md#view-calibration).
+        Then the packet gates: within ``inject_max_cells`` of the link on (x', y') (none by
+        default) and ``inject_max_z_cells`` on z'. Both networks take the cells linked to
+        that template, the heading network's moved on theta' by the drone's turn since they
+        were learnt (:meth:`_inject_links`)."""
         cfg, view = self.config, self._last_view
         if view is None or view.is_new or not cfg.ratslam.inject_familiar_views:
             return None, None
         newest = self.local_view.n_templates - 1
-        height = float(self.em.current_pose()[0][2])
+        here_xyz = self.em.current_pose()[0]
+        height = float(here_xyz[2])
         pos = [i for i, j in enumerate(view.matches[: view.close_matches])
                if newest - j >= cfg.ratslam.inject_min_age_templates and int(j) in self._link_pose
                and abs(height - self._link_height[int(j)]) <= cfg.ratslam.inject_max_height_m]
         ids = [int(view.matches[i]) for i in pos]
         if not ids:
             return None, None
-        here = self.net_xyz.pose_cells()
-        n = np.array(self.config.pose_cells_xyz.shape, dtype=np.float64)
-        d = np.abs(here[None, :] - np.array([self._link_pose[j][:3] for j in ids])) % n
-        d = np.minimum(d, n - d)
-        dist = np.sqrt(np.sum(d ** 2, axis=1))
-        best = int(np.argmin(dist))
-        # the gates: x', y' within inject_max_cells, z' within inject_max_z_cells
-        if not (np.hypot(d[best, 0], d[best, 1]) <= cfg.ratslam.inject_max_cells
-                and d[best, 2] <= cfg.ratslam.inject_max_z_cells):
+        where = self._link_places(ids)
+        dist_m = np.hypot(where[:, 0] - here_xyz[0], where[:, 1] - here_xyz[1])
+        best = int(np.argmin(dist_m))
+        if not dist_m[best] <= cfg.ratslam.inject_max_map_m:
             return None, None
         k = ids[best]
+        n = np.array(self.config.pose_cells_xyz.shape, dtype=np.float64)
+        d = np.abs(self.net_xyz.pose_cells() - self._link_pose[k][:3]) % n
+        d = np.minimum(d, n - d)
+        # the packet gates: x', y' within inject_max_cells, z' within inject_max_z_cells
+        if not (math.hypot(d[0], d[1]) <= cfg.ratslam.inject_max_cells and d[2] <= cfg.ratslam.inject_max_z_cells):
+            return None, None
         offset = self._plausible(float(view.match_offsets_rad[pos[best]])) or 0.0
         self.views_injected += 1
         return self._inject_links(k, float(view.activity[view.template_id]), offset, mid_turn_rad)
+
+    def _link_places(self, ids: list[int]) -> NDArray[np.float64]:
+        """Where in the map each template's links were learnt (k, 3): the experience the
+        loop was at then, as relaxed since; the estimate then if the map had none yet."""
+        out = np.empty((len(ids), 3))
+        for r, j in enumerate(ids):
+            e = self._link_experience[j]
+            out[r] = self.em.positions_of([e])[0] if e >= 0 else self._link_xyz[j]
+        return out
 
     def _inject_links(self, key, activity: float, offset_rad: float, mid_turn_rad: float = 0.0) -> tuple[Any, Any]:
         """The injections of the links learnt for template ``key``:
@@ -479,6 +511,8 @@ class RatSlam:
             xyz, yaw = self.em.current_pose()
             self._link_yaw[view.template_id] = float(yaw)
             self._link_height[view.template_id] = float(xyz[2])
+            self._link_experience[view.template_id] = self.em.current_id
+            self._link_xyz[view.template_id] = np.array(xyz, dtype=np.float64)
 
     def _record_drift(self) -> None:
         """Per frame and network: M quantiles, and the frame's spikes per neuron step (a

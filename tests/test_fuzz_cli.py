@@ -270,7 +270,8 @@ from slam.simconfig import _TABLES as SIM_TABLES  # noqa: E402
 SIM_PHYSICAL = set(SIM_TABLES)
 RUN_PHYSICAL = {"neuron", "memristor", "crossbar"}
 SIM_DOCS = bad_table_doc(SIM_TABLES, physical=SIM_PHYSICAL, top_level={"ground_truth_rate_hz": 100.0})
-RUN_DOCS = bad_table_doc(RUN_TABLES, physical=RUN_PHYSICAL, inf_ok={("experience_map", "max_match_distance_m")})
+RUN_DOCS = bad_table_doc(RUN_TABLES, physical=RUN_PHYSICAL, inf_ok={("experience_map", "max_match_distance_m"),
+                                                                        ("ratslam", "inject_max_cells")})
 # compare, stats and sweep take the Rat-SLAM tables and [simulation.TABLE] overrides
 COMBINED_DOCS = st.one_of(RUN_DOCS, SIM_DOCS.filter(lambda d: "ground_truth_rate_hz" not in d[0]).map(
     lambda d: ({"simulation": d[0]}, d[1])))

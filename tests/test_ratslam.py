@@ -208,7 +208,7 @@ def test_look_alike_place_elsewhere_closes_no_loop(triangle_runs):
     last = lv.observe_down(ds.down_frames[-1], float(ds.yaw_rad[-1]), float(ds.position_xyz_m[-1, 2]))
     assert first.is_new and not last.is_new and first.template_id in last.matches
     # ... but the packets are 4 cells away and the map 4 m: no match, no closure, and no
-    # injection (the packet is beyond the 2-cell gate of the view's place)
+    # injection (the view's place is 4 m from the estimate, beyond inject_max_map_m)
     assert m["loop_closures"] == 0 and m["false_closures"] == 0
 
 
@@ -223,13 +223,18 @@ def _restart_packet(net, offset_cells) -> None:
 def test_the_pose_cells_decide_the_closure(tmp_path_factory, monkeypatch):
     """Ablation: the home triangle again, with the (x', y', z') packet moved by 3 cells
     (3 m) at the end of the second leg. The experience-map position still agrees with the
-    launch place; the packet does not, so the closure onto the launch experiences is gone
-    (seed 0: the packet, 4 cells from its launch place at home, met the look-alike view of
-    a place 4 m along the first leg instead, a false closure)."""
+    launch place; the packet does not. With the views' injection off (both runs), the
+    closure onto the launch experiences is gone: eq. (28) needs the packet. With it on (the
+    default), the familiar views of the third leg, chosen by the map, pull the packet back
+    to where they were learnt (no gate on the packet's (x', y') distance) and the closure
+    returns (relocalisation; before, a 2-cell gate on the packet refused those views, and
+    the packet met a look-alike view of a place 4 m along the first leg instead: a false
+    closure)."""
     from slam import ratslam as R
 
     ds = _triangle(tmp_path_factory, "home")
-    base = run_ratslam(ds)
+    blind = RatSlamConfig(ratslam=RatSlamParams(inject_familiar_views=False))
+    base, base_blind = run_ratslam(ds), run_ratslam(ds, blind)
     orig = R.RatSlam.process_frame
 
     def displaced(self, frame, timing=None):
@@ -238,11 +243,18 @@ def test_the_pose_cells_decide_the_closure(tmp_path_factory, monkeypatch):
         return orig(self, frame, timing)
 
     monkeypatch.setattr(R.RatSlam, "process_frame", displaced)
-    moved = run_ratslam(ds)
-    assert base.metrics["loop_closures"] >= 1 and base.metrics["false_closures"] == 0
-    # no true closure is left: none at all, or only false ones
-    assert moved.metrics["loop_closures"] == moved.metrics["false_closures"]
-    assert not np.array_equal(base.estimate_xyz_m, moved.estimate_xyz_m)
+    moved, moved_blind = run_ratslam(ds), run_ratslam(ds, blind)
+    print(f"closures (false): base {base.metrics['loop_closures']} ({base.metrics['false_closures']}), moved "
+          f"{moved.metrics['loop_closures']} ({moved.metrics['false_closures']}); without injection: base "
+          f"{base_blind.metrics['loop_closures']} ({base_blind.metrics['false_closures']}), moved "
+          f"{moved_blind.metrics['loop_closures']} ({moved_blind.metrics['false_closures']})")
+    for run in (base, base_blind):
+        assert run.metrics["loop_closures"] >= 1 and run.metrics["false_closures"] == 0
+    # without the views: no true closure is left (none at all, or only false ones)
+    assert moved_blind.metrics["loop_closures"] == moved_blind.metrics["false_closures"]
+    assert not np.array_equal(base_blind.estimate_xyz_m, moved_blind.estimate_xyz_m)
+    # with them: the packet is pulled back, the closure is true again
+    assert moved.metrics["loop_closures"] >= 1 and moved.metrics["false_closures"] == 0
 
 
 def test_heading_from_views_matters(triangle_runs, tmp_path_factory):
@@ -668,18 +680,57 @@ def test_a_view_learnt_at_another_height_does_not_inject(short_dataset, gate_m, 
     assert slam.views_injected == int(injects)
 
 
-@pytest.mark.parametrize("off_cells, injects", [((1.9, 0.0, 1.4), True), ((0.0, 0.0, 1.0), True),
-                                                ((2.1, 0.0, 0.0), False), ((0.0, 0.0, 2.0), False),
-                                                ((1.3, -1.3, 0.5), True)])
-def test_views_inject_within_the_place_and_the_z_gates(short_dataset, off_cells, injects):
-    """The injection gates are one on (x', y') (``inject_max_cells``, 2) and one on z'
+@pytest.mark.parametrize("gate_cells, off_cells, injects", [
+    (2.0, (1.9, 0.0, 1.4), True), (2.0, (0.0, 0.0, 1.0), True), (2.0, (2.1, 0.0, 0.0), False),
+    (2.0, (0.0, 0.0, 2.0), False), (2.0, (1.3, -1.3, 0.5), True),
+    (math.inf, (6.0, -5.0, 1.4), True), (math.inf, (6.0, -5.0, 2.0), False)])
+def test_views_inject_within_the_packet_gates(short_dataset, gate_cells, off_cells, injects):
+    """The packet gates are one on (x', y') (``inject_max_cells``) and one on z'
     (``inject_max_z_cells``, 1.5), not one distance over the three axes: a packet whose
     z' slipped a cell is still within reach of its views, which pull it back
     (docs/design.md#repeated-laps). (1.9, 0, 1.4) cells is 2.36 cells in one distance,
-    which the gate of before refused."""
-    slam, key = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0))
+    which the gate of before refused. With the default (x', y') gate (none, inf) a packet
+    7.8 cells off its view's link is pulled back; the z' gate holds."""
+    slam, key = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0, inject_max_cells=gate_cells))
     slam._link_pose[key][:3] += np.array(off_cells)
     assert (slam._injections()[0] is not None) == injects
+
+
+@pytest.mark.parametrize("moved_m, injects", [(0.0, True), (1.9, True), (2.1, False)])
+def test_the_map_chooses_which_look_alike_injects(short_dataset, moved_m, injects):
+    """Of a view's look-alike templates, the one linked nearest the estimate in the map
+    injects, within ``inject_max_map_m`` (2 m) of it: with the packet where the view was
+    learnt, the estimate moved ``moved_m`` in the map decides (a look-alike place a ground
+    period away is 4 m off). And of two templates the view matches, the one learnt nearer
+    where the map is now injects, whichever is nearer the packet: the second template here
+    (a look-alike) is linked where the packet is, the first a cell off, but the second was
+    learnt 4 m away in the map; it injects only where the estimate is nearer its place
+    (chosen by the packet, the rule before, it would inject every time)."""
+    slam, key = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0))
+    slam.em.integrate([moved_m, 0.0, 0.0], 0.0)
+    assert (slam._injections()[0] is not None) == injects
+    # a look-alike: a second template linked where the packet is, learnt 4 m away in the map
+    xyz, yaw = slam.em.current_pose()
+    second = slam.local_view.observe_down(short_dataset.down_frames[-1], float(yaw), float(xyz[2]))
+    assert second.is_new
+    v = slam._last_view
+    slam.learn(second)
+    twin = second.template_id
+    slam._link_pose[twin] = slam._link_pose[key].copy()
+    slam._link_pose[key] = slam._link_pose[key] + np.array([1.0, 0.0, 0.0, 0.0])
+    slam._link_height[twin] = slam._link_height[key]
+    # the odometry moved the estimate along its heading
+    slam._link_xyz[twin] = slam._link_xyz[key] + 4.0 * np.array([math.cos(yaw), math.sin(yaw), 0.0])
+    slam._last_view = v._replace(matches=np.array([key, twin]), close_matches=2,
+                                 match_offsets_rad=np.array([math.nan, math.nan]))
+    chosen = []
+    orig = slam.net_xyz.injection
+    slam.net_xyz.injection = lambda k, *a: (chosen.append(k), orig(k, *a))[1]
+    slam._injections()
+    assert chosen == [key if moved_m < 2.0 else twin]
+    slam.em.integrate([4.0 - moved_m, 0.0, 0.0], 0.0)   # the estimate where the twin was learnt
+    slam._injections()
+    assert chosen[-1] == twin
 
 
 def _z_after_a_slip(ds, params: RatSlamParams, slip_frame: int):
