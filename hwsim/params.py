@@ -52,17 +52,20 @@ P = TypeVar("P")
 # ---------------------------------------------------------------------------------------
 
 def check_number(value: Any, what: str, *, positive: bool = False, nonneg: bool = False,
-                 minimum: float | None = None, maximum: float | None = None) -> float:
+                 minimum: float | None = None, maximum: float | None = None, allow_inf: bool = False) -> float:
     """A finite real number (not a bool) as float; ``positive``: > 0, ``nonneg``: >= 0,
-    and within [minimum, maximum] (the range that makes physical sense, when given)."""
+    and within [minimum, maximum] (the range that makes physical sense, when given).
+    ``allow_inf``: +inf is taken too (a gate that is off)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ParameterError(f"{what}: expected a number, got {value!r}")
     try:
         finite = math.isfinite(value)
     except OverflowError:  # an integer beyond float
         finite = False
+    if allow_inf and value == math.inf:
+        return math.inf
     if not finite:
-        raise ParameterError(f"{what}: must be finite, got {value!r}")
+        raise ParameterError(f"{what}: must be finite{' or inf' if allow_inf else ''}, got {value!r}")
     if positive and not value > 0:
         raise ParameterError(f"{what}: must be > 0, got {value!r}")
     if nonneg and value < 0:

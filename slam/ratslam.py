@@ -127,10 +127,7 @@ class RatSlamParams:
         check_field(self, "inject_min_age_templates", check_integer, minimum=0)
         check_field(self, "heading_gain", nonneg=True)
         check_field(self, "inject_max_map_m", positive=True)
-        if isinstance(self.inject_max_cells, bool) or not isinstance(self.inject_max_cells, (int, float)) \
-                or not self.inject_max_cells > 0:
-            raise InputError(f"RatSlamParams.inject_max_cells: must be > 0 (inf: no gate), got {self.inject_max_cells!r}")
-        object.__setattr__(self, "inject_max_cells", float(self.inject_max_cells))
+        check_field(self, "inject_max_cells", positive=True, allow_inf=True)
         check_field(self, "inject_max_z_cells", positive=True)
         check_field(self, "inject_max_height_m", positive=True)
         check_field(self, "max_heading_offset_deg", nonneg=True)
@@ -300,8 +297,7 @@ class RatSlam:
         self._link_pose: dict[int, NDArray[np.float64]] = {}   # P where each view was linked
         self._link_yaw: dict[int, float] = {}   # the estimate's heading when each was linked (rad)
         self._link_height: dict[int, float] = {}   # the estimate's height when each was linked (m)
-        self._link_experience: dict[int, int] = {}   # the experience the loop was at then (-1: none yet)
-        self._link_xyz: dict[int, NDArray[np.float64]] = {}   # the estimate then (m)
+        self._link_experience: dict[int, int] = {}   # the experience the loop was at then
         self.split_frames = {"pose_cells_xyz": 0, "pose_cells_yaw": 0}
         self.views_injected = 0
         self.heading_corrections = 0
@@ -392,12 +388,8 @@ class RatSlam:
 
     def _link_places(self, ids: list[int]) -> NDArray[np.float64]:
         """Where in the map each template's links were learnt (k, 3): the experience the
-        loop was at then, as relaxed since; the estimate then if the map had none yet."""
-        out = np.empty((len(ids), 3))
-        for r, j in enumerate(ids):
-            e = self._link_experience[j]
-            out[r] = self.em.positions_of([e])[0] if e >= 0 else self._link_xyz[j]
-        return out
+        loop was at then (:meth:`learn` runs after :meth:`map`), as relaxed since."""
+        return self.em.positions_of([self._link_experience[j] for j in ids])
 
     def _inject_links(self, key, activity: float, offset_rad: float, mid_turn_rad: float = 0.0) -> tuple[Any, Any]:
         """The injections of the links learnt for template ``key``:
@@ -512,7 +504,6 @@ class RatSlam:
             self._link_yaw[view.template_id] = float(yaw)
             self._link_height[view.template_id] = float(xyz[2])
             self._link_experience[view.template_id] = self.em.current_id
-            self._link_xyz[view.template_id] = np.array(xyz, dtype=np.float64)
 
     def _record_drift(self) -> None:
         """Per frame and network: M quantiles, and the frame's spikes per neuron step (a

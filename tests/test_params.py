@@ -94,3 +94,19 @@ def test_bad_files(tmp_path, text, word):
         path.write_text(text)
     with pytest.raises(ParameterError, match=word):
         load_params(NeuronParams, path)
+
+
+@pytest.mark.parametrize("value, ok", [(math.inf, True), (3, True), (-math.inf, False), (math.nan, False),
+                                       (0.0, False), (True, False)])
+def test_check_number_takes_inf_only_when_allowed(value, ok):
+    """``allow_inf`` takes +inf (a gate that is off, e.g. ``[ratslam] inject_max_cells``) and
+    nothing else it would refuse; without it inf is refused as before."""
+    from hwsim.params import check_number
+
+    if ok:
+        assert check_number(value, "x", positive=True, allow_inf=True) == float(value)
+    else:
+        with pytest.raises(ParameterError, match="x: "):
+            check_number(value, "x", positive=True, allow_inf=True)
+    with pytest.raises(ParameterError, match="must be finite"):
+        check_number(math.inf, "x", positive=True)

@@ -227,7 +227,8 @@ def test_the_pose_cells_decide_the_closure(tmp_path_factory, monkeypatch):
     closure onto the launch experiences is gone: eq. (28) needs the packet. With it on (the
     default), the familiar views of the third leg, chosen by the map, pull the packet back
     to where they were learnt (no gate on the packet's (x', y') distance) and the closure
-    returns (relocalisation; before, a 2-cell gate on the packet refused those views, and
+    returns (relocalisation). Ablation of the open gate: with the 2-cell gate on the packet
+    of before, those views are refused and no true closure is left (before the map chose,
     the packet met a look-alike view of a place 4 m along the first leg instead: a false
     closure)."""
     from slam import ratslam as R
@@ -243,11 +244,13 @@ def test_the_pose_cells_decide_the_closure(tmp_path_factory, monkeypatch):
         return orig(self, frame, timing)
 
     monkeypatch.setattr(R.RatSlam, "process_frame", displaced)
-    moved, moved_blind = run_ratslam(ds), run_ratslam(ds, blind)
+    gated = RatSlamConfig(ratslam=RatSlamParams(inject_max_cells=2.0))   # the packet gate of before
+    moved, moved_blind, moved_gated = run_ratslam(ds), run_ratslam(ds, blind), run_ratslam(ds, gated)
     print(f"closures (false): base {base.metrics['loop_closures']} ({base.metrics['false_closures']}), moved "
           f"{moved.metrics['loop_closures']} ({moved.metrics['false_closures']}); without injection: base "
           f"{base_blind.metrics['loop_closures']} ({base_blind.metrics['false_closures']}), moved "
-          f"{moved_blind.metrics['loop_closures']} ({moved_blind.metrics['false_closures']})")
+          f"{moved_blind.metrics['loop_closures']} ({moved_blind.metrics['false_closures']}); moved, 2-cell "
+          f"packet gate: {moved_gated.metrics['loop_closures']} ({moved_gated.metrics['false_closures']})")
     for run in (base, base_blind):
         assert run.metrics["loop_closures"] >= 1 and run.metrics["false_closures"] == 0
     # without the views: no true closure is left (none at all, or only false ones)
@@ -255,6 +258,10 @@ def test_the_pose_cells_decide_the_closure(tmp_path_factory, monkeypatch):
     assert not np.array_equal(base_blind.estimate_xyz_m, moved_blind.estimate_xyz_m)
     # with them: the packet is pulled back, the closure is true again
     assert moved.metrics["loop_closures"] >= 1 and moved.metrics["false_closures"] == 0
+    # because no gate on the packet's (x', y') distance shuts it out: with the 2-cell gate
+    # of before, the views 3 cells off do not inject and no true closure is left
+    assert moved_gated.metrics["loop_closures"] == moved_gated.metrics["false_closures"]
+    assert moved_gated.metrics["views_injected"] < moved.metrics["views_injected"]
 
 
 def test_heading_from_views_matters(triangle_runs, tmp_path_factory):
@@ -647,8 +654,9 @@ def test_experiences_at_minute_counts_the_map_at_each_whole_minute():
 
 
 def _one_view_learnt(ds, params: RatSlamParams):
-    """A loop that has learnt the first frame's down view, and sees it again as the last
-    frame's (familiar) view: what :meth:`RatSlam._injections` decides on."""
+    """A loop that has learnt the first frame's down view (the first experience made with
+    it, as a frame's map and learn stages do), and sees it again as the last frame's
+    (familiar) view: what :meth:`RatSlam._injections` decides on."""
     from slam.ratslam import RatSlam
 
     slam = RatSlam(RatSlamConfig(ratslam=params), start_xyz_m=ds.position_xyz_m[0],
@@ -656,6 +664,7 @@ def _one_view_learnt(ds, params: RatSlamParams):
     xyz, yaw = slam.em.current_pose()
     view = slam.local_view.observe_down(ds.down_frames[0], float(yaw), float(xyz[2]))
     assert view.is_new
+    slam.map(view, None)
     slam.learn(view)
     slam._last_view = view._replace(is_new=False, matches=np.array([view.template_id]), close_matches=1,
                                     match_offsets_rad=np.array([math.nan]))
@@ -704,25 +713,29 @@ def test_the_map_chooses_which_look_alike_injects(short_dataset, moved_m, inject
     period away is 4 m off). And of two templates the view matches, the one learnt nearer
     where the map is now injects, whichever is nearer the packet: the second template here
     (a look-alike) is linked where the packet is, the first a cell off, but the second was
-    learnt 4 m away in the map; it injects only where the estimate is nearer its place
-    (chosen by the packet, the rule before, it would inject every time)."""
+    learnt at an experience 4 m on; it injects only where the estimate is nearer that
+    experience (chosen by the packet, the rule before, it would inject every time)."""
     slam, key = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0))
-    slam.em.integrate([moved_m, 0.0, 0.0], 0.0)
-    assert (slam._injections()[0] is not None) == injects
-    # a look-alike: a second template linked where the packet is, learnt 4 m away in the map
+    familiar = slam._last_view
+    # a look-alike: a second template, learnt at the experience made 4 m on along the heading
     xyz, yaw = slam.em.current_pose()
+    slam.em.integrate([4.0, 0.0, 0.0], 0.0)
     second = slam.local_view.observe_down(short_dataset.down_frames[-1], float(yaw), float(xyz[2]))
     assert second.is_new
-    v = slam._last_view
+    slam.map(second, None)
     slam.learn(second)
     twin = second.template_id
-    slam._link_pose[twin] = slam._link_pose[key].copy()
+    assert slam._link_experience == {key: 0, twin: 1}
+    np.testing.assert_allclose(slam.em.positions_of([1])[0] - slam.em.positions_of([0])[0],
+                               [4.0 * math.cos(yaw), 4.0 * math.sin(yaw), 0.0], atol=1e-12)
+    slam.em.integrate([moved_m - 4.0, 0.0, 0.0], 0.0)   # the estimate moved_m from the first
+    slam._last_view = familiar
+    assert (slam._injections()[0] is not None) == injects
+    # the packet: the twin's links where it is (learnt without a step between), the first's a cell off
+    assert np.array_equal(slam._link_pose[twin], slam._link_pose[key])
     slam._link_pose[key] = slam._link_pose[key] + np.array([1.0, 0.0, 0.0, 0.0])
-    slam._link_height[twin] = slam._link_height[key]
-    # the odometry moved the estimate along its heading
-    slam._link_xyz[twin] = slam._link_xyz[key] + 4.0 * np.array([math.cos(yaw), math.sin(yaw), 0.0])
-    slam._last_view = v._replace(matches=np.array([key, twin]), close_matches=2,
-                                 match_offsets_rad=np.array([math.nan, math.nan]))
+    slam._last_view = familiar._replace(matches=np.array([key, twin]), close_matches=2,
+                                        match_offsets_rad=np.array([math.nan, math.nan]))
     chosen = []
     orig = slam.net_xyz.injection
     slam.net_xyz.injection = lambda k, *a: (chosen.append(k), orig(k, *a))[1]
