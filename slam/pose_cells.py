@@ -210,12 +210,27 @@ class FrameActivity(NamedTuple):
     split: bool                       # the frame's spikes did not form one packet
 
 
+def wraps_mean(phase0: NDArray[np.float64], rates: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The mean over a frame of the cells the router will have shifted the delivery by,
+    per axis, from the phase ``phase0`` (3,) at the frame's start under the rates (n, 3)
+    (cells per step) of its steps: W_i = floor(phase0 + sum_{m<=i} rate_m + 1/2), as
+    :func:`router_shift` counts them (its phase stays in [-1/2, 1/2))."""
+    rates = np.asarray(rates, dtype=np.float64).reshape(-1, 3)
+    if rates.shape[0] == 0:
+        return np.zeros(3)
+    u = np.asarray(phase0, dtype=np.float64)[None, :] + np.cumsum(rates, axis=0)
+    return np.floor(u + 0.5).mean(axis=0)
+
+
 @dataclass
 class _Links:
-    """Hebbian view-cell links (eq. 26): per template, linked cells and strengths."""
+    """Hebbian view-cell links (eq. 26): per template, linked cells and strengths, and
+    the decoded pose minus the pattern's own centroid when it was learnt (``offset``,
+    cells per axis in [-n/2, n/2): the router's remainder the spikes did not carry)."""
 
     cells: dict[int, NDArray[np.int64]] = field(default_factory=dict)
     strength: dict[int, NDArray[np.float64]] = field(default_factory=dict)
+    offset: dict[int, NDArray[np.float64]] = field(default_factory=dict)
 
 
 class PoseCellNetwork:
@@ -347,22 +362,63 @@ class PoseCellNetwork:
             cells = np.flatnonzero(old > 0)
             new = old[cells]
         self.links.cells[view_id], self.links.strength[view_id] = cells, new
+        # where the pattern sits against the pose it stands for (the spikes lack the
+        # router's remainder): the pose decoded now minus the pattern's centroid
+        pattern = np.zeros(self.n_cells)
+        pattern[cells] = new
+        pattern = pattern.reshape(self.params.shape)
+        centre = np.array([circular_centroid(pattern, k, ax) for ax, k in enumerate(self.params.shape)])
+        d = (self.pose_cells() - centre) % self._n_f
+        self.links.offset[view_id] = np.where(d >= self._n_f / 2, d - self._n_f, d)
+
+    def registered_shift(self, view_id: int, rates_cells: NDArray[np.float64],
+                         pose_shift_cells=(0.0, 0.0, 0.0)) -> NDArray[np.float64]:
+        """The (fractional) shift per axis that puts a view's linked pattern where this
+        frame's spikes stand for the linked pose (plus ``pose_shift_cells``, e.g. the heading
+        network's turn since): the pattern's offset from its pose when learnt, minus the
+        router's remainder now, plus the delivery shifts the frame's steps will make at
+        ``rates_cells`` (n, 3) (:func:`wraps_mean`; docs/design.md#registered-injection).
+        The spikes of a step sit at the decoded pose minus the remainder."""
+        off = self.links.offset.get(view_id)
+        if off is None:
+            return np.asarray(pose_shift_cells, dtype=np.float64)
+        rates = np.asarray(rates_cells, dtype=np.float64).reshape(-1, 3) / self.params.cells_per_shift
+        return off - self.phase + wraps_mean(self.phase, rates) + np.asarray(pose_shift_cells, dtype=np.float64)
 
     def injection(self, view_id: int | None, activity: float, shift_cells=(0, 0, 0)
                   ) -> tuple[NDArray[np.int64], NDArray[np.float64]] | None:
         """The cells a familiar view injects into and their currents (A), eq. (26); the
         linked pattern moved by ``shift_cells`` per axis (the heading network takes the
-        view's bearing shift on its third axis). None when the view has no links."""
+        drone's turn on its third axis). A fraction f of a cell moves that part f of each
+        current one cell further (:meth:`registered_shift`). None when the view has no links."""
         if view_id is None or activity <= 0 or view_id not in self.links.cells:
             return None
         cells = self.links.cells[view_id]
         current = self.params.view_current_a * activity * self.links.strength[view_id]
-        shift = np.asarray(shift_cells, dtype=np.int64)
-        if shift.any():
-            coords = np.array(np.unravel_index(cells, self.params.shape))
-            coords = (coords + shift[:, None]) % self._n_i[:, None]
-            cells = np.ravel_multi_index(tuple(coords), self.params.shape)
-        return cells.astype(np.int64), current.astype(np.float64)
+        shift_f = np.asarray(shift_cells, dtype=np.float64)
+        base = np.floor(shift_f)
+        frac = shift_f - base
+        if not frac.any():
+            return self._shifted(cells, base.astype(np.int64)), current.astype(np.float64)
+        # a fractional shift: the pattern split between its two neighbouring whole shifts
+        # per axis, in proportion (linear interpolation; the total current is kept)
+        parts_c, parts_i = [], []
+        for corner in np.ndindex(*(2 if f else 1 for f in frac)):
+            corner = np.array(corner, dtype=np.int64)
+            w = float(np.prod(np.where(corner == 1, frac, 1.0 - frac)))
+            parts_c.append(self._shifted(cells, base.astype(np.int64) + corner))
+            parts_i.append(current * w)
+        all_c = np.concatenate(parts_c)
+        uniq, inv = np.unique(all_c, return_inverse=True)
+        return uniq.astype(np.int64), np.bincount(inv, weights=np.concatenate(parts_i)).astype(np.float64)
+
+    def _shifted(self, cells: NDArray[np.int64], shift: NDArray[np.int64]) -> NDArray[np.int64]:
+        """Cells moved by a whole shift per axis on the torus."""
+        if not shift.any():
+            return cells.astype(np.int64)
+        coords = np.array(np.unravel_index(cells, self.params.shape))
+        coords = (coords + shift[:, None]) % self._n_i[:, None]
+        return np.ravel_multi_index(tuple(coords), self.params.shape).astype(np.int64)
 
     # --- one neuron step (the reference) -----------------------------------------------
     def _centroid(self, rows: NDArray[np.int64]) -> NDArray[np.float64]:

@@ -107,6 +107,17 @@ class RatSlamParams:
         3 the laps flight (seed 0) lost its heading for good at 380 s: the error passed 3
         degrees in 10 s, the views measured it (-4.4 degrees against -4.0) and the gate
         refused every measurement from then on; 15 degrees by 470 s, 71 false closures.
+    inject_registered : move a view's linked pattern, by a fraction of a cell where need
+        be, to where the frame's spikes stand for the linked pose: a step's spikes sit at
+        the decoded pose minus the router's remainder, which was another when the pattern
+        was learnt, and the frame's shifted deliveries move them on
+        (:meth:`slam.pose_cells.PoseCellNetwork.registered_shift`). False (the default):
+        the pattern as learnt, the heading network's moved by the whole cells of its turn,
+        which brings the decoded pose back up to a cell off the linked pose. Not the
+        default because the repeated laps did not gain by it: RMSE 0.30 -> 0.28 m mean
+        over `laps` seeds 0-4, but the worst minute's growth after the fifth rose on
+        three seeds (to 17.2, 18.7, 14.0 %) and `laps_hover` seed 3 went 0.36 -> 0.46 m
+        (docs/design.md#registered-injection).
     """
 
     cell_size_m: float = 1.0
@@ -118,12 +129,14 @@ class RatSlamParams:
     inject_max_height_m: float = 0.5
     heading_gain: float = 0.3
     max_heading_offset_deg: float = 10.0
+    inject_registered: bool = False
 
     def __post_init__(self) -> None:
         from hwsim.params import check_bool, check_integer
 
         check_field(self, "cell_size_m", positive=True)
         check_field(self, "inject_familiar_views", check_bool)
+        check_field(self, "inject_registered", check_bool)
         check_field(self, "inject_min_age_templates", check_integer, minimum=0)
         check_field(self, "heading_gain", nonneg=True)
         check_field(self, "inject_max_map_m", positive=True)
@@ -298,6 +311,7 @@ class RatSlam:
         self._link_yaw: dict[int, float] = {}   # the estimate's heading when each was linked (rad)
         self._link_height: dict[int, float] = {}   # the estimate's height when each was linked (m)
         self._link_experience: dict[int, int] = {}   # the experience the loop was at then
+        self._frame_rates = None   # the router rates of the frame being stepped (registered injection)
         self.split_frames = {"pose_cells_xyz": 0, "pose_cells_yaw": 0}
         self.views_injected = 0
         self.heading_corrections = 0
@@ -408,6 +422,8 @@ class RatSlam:
         shown to matter: on the 3-lap square of tests/test_ratslam.py the heading network's
         largest error was 12.7 degrees with it and 9.1 without (the same experiences, RMSE
         0.044 m both); kept because reports/slam was flown with it (docs/design.md#look-alike-views)."""
+        if self.config.ratslam.inject_registered:
+            return self._registered_links(key, activity, offset_rad, mid_turn_rad)
         inj_xyz = self.net_xyz.injection(key, activity)
         if self.local_view.heading_invariant:
             turn = float(self.em.current_pose()[1]) - mid_turn_rad - self._link_yaw[key] - offset_rad
@@ -417,6 +433,33 @@ class RatSlam:
             shift = 0
         return inj_xyz, self.net_yaw.injection(key, activity, (0, 0, shift))
 
+    def _registered_links(self, key, activity: float, offset_rad: float, mid_turn_rad: float) -> tuple[Any, Any]:
+        """:meth:`_inject_links` with ``inject_registered``: each network's pattern at
+        :meth:`~slam.pose_cells.PoseCellNetwork.registered_shift` for the frame's rates
+        (``self._frame_rates``, none outside a frame), the heading network's plus the
+        estimate's turn since the links were learnt, taken at the frame's start (the
+        estimate is already at its end: minus twice ``mid_turn_rad``) in fractions of a cell."""
+        rates = self._frame_rates or (np.zeros((0, 3)), np.zeros((0, 3)))
+        inj_xyz = self.net_xyz.injection(key, activity, self.net_xyz.registered_shift(key, rates[0]))
+        turn_cells = 0.0
+        if self.local_view.heading_invariant:
+            turn = float(self.em.current_pose()[1]) - 2.0 * mid_turn_rad - self._link_yaw[key] - offset_rad
+            turn_cells = ((turn * self.n_theta / (2.0 * math.pi) + self.n_theta / 2) % self.n_theta) - self.n_theta / 2
+        shift = self.net_yaw.registered_shift(key, rates[1], (0.0, 0.0, turn_cells))
+        return inj_xyz, self.net_yaw.injection(key, activity, shift)
+
+    def _predicted_rates(self, n_steps: int, v_xy, k_cells: float, z_rate: float, theta_rate: float):
+        """The router rates (cells per step) of the frame's steps, (x', y', z') network's and
+        heading network's, (n, 3) each: the planar velocity turned by the heading the
+        heading network decodes now, advancing at the yaw rate (what the steps will use,
+        to the heading network's error within the frame)."""
+        h0 = self.net_yaw.heading_rad(self.start_yaw_rad)
+        h = h0 + theta_rate * (2.0 * math.pi / self.n_theta) * np.arange(n_steps)
+        c, s = np.cos(h), np.sin(h)
+        vx, vy = (c * v_xy[0] - s * v_xy[1]) * k_cells, (s * v_xy[0] + c * v_xy[1]) * k_cells
+        return (np.stack([vx, vy, np.full(n_steps, z_rate)], axis=1),
+                np.stack([vx, vy, np.full(n_steps, theta_rate)], axis=1))
+
     def path_integrate(self, frame: FrameInput):
         """Stage 2: the interval's neuron steps of both networks (eq. 23: the rates)."""
         n_steps = max(int(round(frame.dt_s / self.dt_s)), 0)
@@ -425,7 +468,9 @@ class RatSlam:
         yaw_rate = frame.delta_yaw_rad / dt
         k_cells = self.dt_s / self.config.ratslam.cell_size_m          # eq. (23): k = dt / cell size
         k_theta = self.dt_s * self.n_theta / (2.0 * math.pi)
+        self._frame_rates = self._predicted_rates(n_steps, v[:2], k_cells, v[2] * k_cells, yaw_rate * k_theta)
         inj_xyz, inj_yaw = self._injections(0.5 * frame.delta_yaw_rad)
+        self._frame_rates = None
         self.net_yaw.start_frame()
         headings = self.net_yaw.run_steps(n_steps, v[:2], k_cells, yaw_rate * k_theta,
                                           heading_offset_rad=self.start_yaw_rad, injection=inj_yaw)

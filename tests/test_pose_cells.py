@@ -146,6 +146,58 @@ def test_without_the_view_the_displaced_packet_stays():
     assert torus_delta(a, net.pose_cells(), net.params.shape)[0] == pytest.approx(3.0, abs=0.3)
 
 
+@pytest.mark.parametrize("registered", [True, False])
+def test_a_view_registers_the_decoded_pose_not_the_spikes(registered):
+    """A step's spikes sit at the decoded pose minus the router's remainder. A view learnt
+    with the remainder at +0.4 cell and seen again with it at -0.1 (3.5 cells on): its
+    pattern moved by ``registered_shift`` brings the decoded pose back to the linked pose;
+    the pattern as learnt (the ablation) brings the spikes back, and the decoded pose
+    half a cell short, by the remainders' difference (docs/design.md#registered-injection).
+    The bound, 0.15 cell: the packet holds in place within 0.25 (the test above), a frame's
+    decode is the mean of 20 steps."""
+    net = make(centre=(8, 8, 8))
+    frames(net, 3)
+    frames(net, 1, (4.0, 0.0))             # 0.4 cell: under the half cell that shifts the delivery
+    frames(net, 2)
+    assert net.phase[0] == pytest.approx(0.4, abs=1e-9)
+    a = net.pose_cells()
+    net.learn_view(7)
+    frames(net, 10, (3.5, 0.0))            # 3.5 cells on: remainder 3.9 - 4 shifts = -0.1
+    frames(net, 2)
+    assert net.phase[0] == pytest.approx(-0.1, abs=1e-9)
+    shift = net.registered_shift(7, np.zeros((100, 3))) if registered else (0.0, 0.0, 0.0)
+    inj = net.injection(7, 1.0, shift)
+    frames(net, 10, injection=inj)         # the view, for 1 s
+    err = torus_delta(a, net.pose_cells(), net.params.shape)
+    expected = 0.0 if registered else -0.5
+    assert err[0] == pytest.approx(expected, abs=0.15) and np.all(np.abs(err[1:]) < 0.15)
+
+
+def test_a_fractional_shift_splits_the_pattern_between_its_neighbours():
+    """injection() with a fractional shift: each axis's fraction f of the current moves one
+    whole cell further, 1 - f stays (linear interpolation), the total is kept; whole shifts
+    give the pattern moved as before."""
+    net = make(centre=(8, 8, 8))
+    frames(net, 2)
+    net.learn_view(3)
+    cells, cur = net.injection(3, 1.0)
+    whole, cur_w = net.injection(3, 1.0, (1.0, -2.0, 0.0))
+    assert np.array_equal(cur_w, cur)
+    coords = np.array(np.unravel_index(cells, net.params.shape))
+    assert np.array_equal(np.sort(whole), np.sort(np.ravel_multi_index(
+        tuple((coords + np.array([[1], [-2], [0]])) % 24), net.params.shape)))
+    moved, cur_f = net.injection(3, 1.0, (0.25, 0.0, -0.5))
+    assert cur_f.sum() == pytest.approx(cur.sum(), rel=1e-12)
+    dense = np.zeros(net.n_cells)
+    dense[cells] = cur
+    dense = dense.reshape(net.params.shape)
+    want = (0.75 * 0.5 * dense + 0.25 * 0.5 * np.roll(dense, 1, axis=0)
+            + 0.75 * 0.5 * np.roll(dense, -1, axis=2) + 0.25 * 0.5 * np.roll(np.roll(dense, 1, axis=0), -1, axis=2))
+    got = np.zeros(net.n_cells)
+    got[moved] = cur_f
+    np.testing.assert_allclose(got.reshape(net.params.shape), want, rtol=1e-12, atol=0)
+
+
 def test_injection_shifted_on_the_third_axis():
     net = make((24, 24, 36), centre=(12, 12, 10))
     frames(net, 2)

@@ -705,6 +705,30 @@ def test_views_inject_within_the_packet_gates(short_dataset, gate_cells, off_cel
     assert (slam._injections()[0] is not None) == injects
 
 
+@pytest.mark.parametrize("registered", [True, False])
+def test_registered_injection_moves_the_pattern_by_the_remainders(short_dataset, registered):
+    """``inject_registered``: the (x', y', z') pattern moves by its offset from the pose it
+    was learnt at minus the router's remainder now (no steps ahead: no whole shifts), by
+    fractions of a cell (docs/design.md#registered-injection); off (the default), it is
+    injected as learnt. The weighted mean of the pattern's cells (it lies mid-grid, away
+    from the wrap) moves by exactly the shift under linear interpolation: to rounding."""
+    slam, key = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0,
+                                                              inject_registered=registered))
+    net = slam.net_xyz
+    shape = net.params.shape
+
+    def mean_cell(inj):
+        cells, cur = inj
+        return (np.array(np.unravel_index(cells, shape)).T * cur[:, None]).sum(axis=0) / cur.sum()
+
+    base = mean_cell(net.injection(key, 1.0))
+    net.phase[:] = [0.3, -0.2, 0.1]
+    moved = mean_cell(slam._injections()[0])
+    want = net.links.offset[key] - net.phase if registered else np.zeros(3)
+    assert np.all(np.abs(want[:2]) > 0.05) or not registered   # a shift to see
+    np.testing.assert_allclose(moved - base, want, atol=1e-9)
+
+
 @pytest.mark.parametrize("moved_m, injects", [(0.0, True), (1.9, True), (2.1, False)])
 def test_the_map_chooses_which_look_alike_injects(short_dataset, moved_m, injects):
     """Of a view's look-alike templates, the one linked nearest the estimate in the map
