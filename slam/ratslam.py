@@ -468,7 +468,8 @@ class RatSlam:
         yaw_rate = frame.delta_yaw_rad / dt
         k_cells = self.dt_s / self.config.ratslam.cell_size_m          # eq. (23): k = dt / cell size
         k_theta = self.dt_s * self.n_theta / (2.0 * math.pi)
-        self._frame_rates = self._predicted_rates(n_steps, v[:2], k_cells, v[2] * k_cells, yaw_rate * k_theta)
+        if self.config.ratslam.inject_registered:
+            self._frame_rates = self._predicted_rates(n_steps, v[:2], k_cells, v[2] * k_cells, yaw_rate * k_theta)
         inj_xyz, inj_yaw = self._injections(0.5 * frame.delta_yaw_rad)
         self._frame_rates = None
         self.net_yaw.start_frame()

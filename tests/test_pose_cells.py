@@ -12,7 +12,7 @@ from hwsim import NeuronParams
 from hwsim.crossbar import CrossbarConfig
 from hwsim.errors import ParameterError
 from slam.geometry import circular_centroid
-from slam.pose_cells import PoseCellNetwork, PoseCellParams, router_shift
+from slam.pose_cells import PoseCellNetwork, PoseCellParams, router_shift, wraps_mean
 
 ALT = NeuronParams(reset="alternating")
 
@@ -171,6 +171,22 @@ def test_a_view_registers_the_decoded_pose_not_the_spikes(registered):
     err = torus_delta(a, net.pose_cells(), net.params.shape)
     expected = 0.0 if registered else -0.5
     assert err[0] == pytest.approx(expected, abs=0.15) and np.all(np.abs(err[1:]) < 0.15)
+
+
+def test_wraps_mean_counts_the_router_s_shifts():
+    """wraps_mean (what registered_shift adds for a frame's steps) is the mean over the
+    steps of the shifts router_shift makes, run step by step: rates of both signs, up to
+    the half cell per step the router takes, from random phases."""
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        phase0 = rng.uniform(-0.5, 0.5, 3)
+        rates = rng.uniform(-0.5, 0.5, (100, 3)) * rng.uniform(0.0, 1.0, 3)
+        phase, total, seen = phase0.copy(), np.zeros(3), []
+        for r in rates:
+            total += router_shift(phase, r)
+            seen.append(total.copy())
+        np.testing.assert_array_equal(wraps_mean(phase0, rates), np.mean(seen, axis=0))
+    assert np.array_equal(wraps_mean(np.zeros(3), np.zeros((0, 3))), np.zeros(3))
 
 
 def test_a_fractional_shift_splits_the_pattern_between_its_neighbours():
