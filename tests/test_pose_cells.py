@@ -153,8 +153,8 @@ def test_a_view_registers_the_decoded_pose_not_the_spikes(registered):
     pattern moved by ``registered_shift`` brings the decoded pose back to the linked pose;
     the pattern as learnt (the ablation) brings the spikes back, and the decoded pose
     half a cell short, by the remainders' difference (docs/design.md#registered-injection).
-    The bound, 0.15 cell: the packet holds in place within 0.25 (the test above), a frame's
-    decode is the mean of 20 steps."""
+    The bound, 0.15 cell: the packet holds in place within 0.25
+    (test_packet_stays_one_packet_in_place_for_2s), a frame's decode is the mean of 20 steps."""
     net = make(centre=(8, 8, 8))
     frames(net, 3)
     frames(net, 1, (4.0, 0.0))             # 0.4 cell: under the half cell that shifts the delivery
