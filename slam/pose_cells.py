@@ -449,10 +449,8 @@ class PoseCellNetwork:
                 rows = self.router.route_rows(rows, shift)
         else:
             shift = router_shift(self.phase, rate)
-            if shift.any() and rows.size:
-                coords = np.array(np.unravel_index(rows, p.shape))
-                coords = (coords + shift[:, None]) % self._n_i[:, None]
-                rows = np.ravel_multi_index(tuple(coords), p.shape)
+            if rows.size:
+                rows = self._shifted(rows, shift)
         self.shift_events += int(np.abs(shift).sum())
         # 2. eqs. (16), (18), (19): the crossbar read of the (shifted) spikes
         current = self.crossbar.read_conductance(rows) * self._amps_per_siemens

@@ -311,7 +311,6 @@ class RatSlam:
         self._link_yaw: dict[int, float] = {}   # the estimate's heading when each was linked (rad)
         self._link_height: dict[int, float] = {}   # the estimate's height when each was linked (m)
         self._link_experience: dict[int, int] = {}   # the experience the loop was at then
-        self._frame_rates = None   # the router rates of the frame being stepped (registered injection)
         self.split_frames = {"pose_cells_xyz": 0, "pose_cells_yaw": 0}
         self.views_injected = 0
         self.heading_corrections = 0
@@ -360,7 +359,7 @@ class RatSlam:
         """Stage 1: the odometry of the interval moves the estimate (eqs. 29-30)."""
         self.em.integrate(frame.delta_body_m, frame.delta_yaw_rad)
 
-    def _injections(self, mid_turn_rad: float = 0.0) -> tuple[Any, Any]:
+    def _injections(self, mid_turn_rad: float = 0.0, rates=None) -> tuple[Any, Any]:
         """The familiar view of the last frame, as injections into both networks (eq. 26).
 
         Of the templates the view matches (its look-alikes, ``ViewResult.matches``, within
@@ -398,14 +397,15 @@ class RatSlam:
             return None, None
         offset = self._plausible(float(view.match_offsets_rad[pos[best]])) or 0.0
         self.views_injected += 1
-        return self._inject_links(k, float(view.activity[view.template_id]), offset, mid_turn_rad)
+        return self._inject_links(k, float(view.activity[view.template_id]), offset, mid_turn_rad, rates)
 
     def _link_places(self, ids: list[int]) -> NDArray[np.float64]:
         """Where in the map each template's links were learnt (k, 3): the experience the
         loop was at then (:meth:`learn` runs after :meth:`map`), as relaxed since."""
         return self.em.positions_of([self._link_experience[j] for j in ids])
 
-    def _inject_links(self, key, activity: float, offset_rad: float, mid_turn_rad: float = 0.0) -> tuple[Any, Any]:
+    def _inject_links(self, key, activity: float, offset_rad: float, mid_turn_rad: float = 0.0,
+                      rates=None) -> tuple[Any, Any]:
         """The injections of the links learnt for template ``key``:
         the (x', y', z') network's as learnt; the heading network's moved on theta' by the
         drone's turn since the links were learnt: the learnt heading plus the bearing shift
@@ -423,28 +423,30 @@ class RatSlam:
         largest error was 12.7 degrees with it and 9.1 without (the same experiences, RMSE
         0.044 m both); kept because reports/slam was flown with it (docs/design.md#look-alike-views)."""
         if self.config.ratslam.inject_registered:
-            return self._registered_links(key, activity, offset_rad, mid_turn_rad)
+            return self._registered_links(key, activity, offset_rad, mid_turn_rad, rates)
         inj_xyz = self.net_xyz.injection(key, activity)
-        if self.local_view.heading_invariant:
-            turn = float(self.em.current_pose()[1]) - mid_turn_rad - self._link_yaw[key] - offset_rad
-            shift = int(round(((turn * self.n_theta / (2.0 * math.pi) + self.n_theta / 2) % self.n_theta)
-                              - self.n_theta / 2))
-        else:
-            shift = 0
+        shift = int(round(self._turn_cells(key, offset_rad, mid_turn_rad)))
         return inj_xyz, self.net_yaw.injection(key, activity, (0, 0, shift))
 
-    def _registered_links(self, key, activity: float, offset_rad: float, mid_turn_rad: float) -> tuple[Any, Any]:
+    def _turn_cells(self, key, offset_rad: float, back_rad: float) -> float:
+        """The drone's turn since template ``key``'s links were learnt, in theta' cells in
+        [-n/2, n/2): the estimate's heading ``back_rad`` before now minus the heading then
+        minus the view's offset (down views; a front view faces the way it was learnt: 0)."""
+        if not self.local_view.heading_invariant:
+            return 0.0
+        turn = float(self.em.current_pose()[1]) - back_rad - self._link_yaw[key] - offset_rad
+        return ((turn * self.n_theta / (2.0 * math.pi) + self.n_theta / 2) % self.n_theta) - self.n_theta / 2
+
+    def _registered_links(self, key, activity: float, offset_rad: float, mid_turn_rad: float,
+                          rates) -> tuple[Any, Any]:
         """:meth:`_inject_links` with ``inject_registered``: each network's pattern at
-        :meth:`~slam.pose_cells.PoseCellNetwork.registered_shift` for the frame's rates
-        (``self._frame_rates``, none outside a frame), the heading network's plus the
-        estimate's turn since the links were learnt, taken at the frame's start (the
-        estimate is already at its end: minus twice ``mid_turn_rad``) in fractions of a cell."""
-        rates = self._frame_rates or (np.zeros((0, 3)), np.zeros((0, 3)))
+        :meth:`~slam.pose_cells.PoseCellNetwork.registered_shift` for the frame's ``rates``
+        (:meth:`_predicted_rates`; None outside a frame: no steps), the heading network's
+        plus the estimate's turn since the links were learnt, taken at the frame's start
+        (the estimate is already at its end: twice ``mid_turn_rad`` back) in fractions of a cell."""
+        rates = rates if rates is not None else (np.zeros((0, 3)), np.zeros((0, 3)))
         inj_xyz = self.net_xyz.injection(key, activity, self.net_xyz.registered_shift(key, rates[0]))
-        turn_cells = 0.0
-        if self.local_view.heading_invariant:
-            turn = float(self.em.current_pose()[1]) - 2.0 * mid_turn_rad - self._link_yaw[key] - offset_rad
-            turn_cells = ((turn * self.n_theta / (2.0 * math.pi) + self.n_theta / 2) % self.n_theta) - self.n_theta / 2
+        turn_cells = self._turn_cells(key, offset_rad, 2.0 * mid_turn_rad)
         shift = self.net_yaw.registered_shift(key, rates[1], (0.0, 0.0, turn_cells))
         return inj_xyz, self.net_yaw.injection(key, activity, shift)
 
@@ -468,10 +470,9 @@ class RatSlam:
         yaw_rate = frame.delta_yaw_rad / dt
         k_cells = self.dt_s / self.config.ratslam.cell_size_m          # eq. (23): k = dt / cell size
         k_theta = self.dt_s * self.n_theta / (2.0 * math.pi)
-        if self.config.ratslam.inject_registered:
-            self._frame_rates = self._predicted_rates(n_steps, v[:2], k_cells, v[2] * k_cells, yaw_rate * k_theta)
-        inj_xyz, inj_yaw = self._injections(0.5 * frame.delta_yaw_rad)
-        self._frame_rates = None
+        rates = (self._predicted_rates(n_steps, v[:2], k_cells, v[2] * k_cells, yaw_rate * k_theta)
+                 if self.config.ratslam.inject_registered else None)
+        inj_xyz, inj_yaw = self._injections(0.5 * frame.delta_yaw_rad, rates)
         self.net_yaw.start_frame()
         headings = self.net_yaw.run_steps(n_steps, v[:2], k_cells, yaw_rate * k_theta,
                                           heading_offset_rad=self.start_yaw_rad, injection=inj_yaw)

@@ -173,6 +173,23 @@ def test_a_view_registers_the_decoded_pose_not_the_spikes(registered):
     assert err[0] == pytest.approx(expected, abs=0.15) and np.all(np.abs(err[1:]) < 0.15)
 
 
+def test_the_attractor_holds_theta_only_on_whole_cells():
+    """docs/design.md#laps-follow-the-heading-network: the packet sits on a whole cell, so
+    only the router's remainder carries a fraction of one. Put 0.3 cell off a cell on
+    theta' (24 x 24 x 36, at rest, no view), its spikes are on the cell within 0.05 from
+    the second frame on and stay there for 2 s, and the decoded pose with them (nothing
+    else carries the 0.3); put on the cell (the contrast) they stay. The 0.3 moved is six
+    times the bound; at rest a packet's centroid wanders by about 0.01."""
+    for start in (10.3, 10.0):
+        net = make((24, 24, 36), centre=(12, 12, start))
+        cents = []
+        for _ in range(20):
+            frames(net, 1)
+            cents.append(circular_centroid(net.frame_counts, 36, 2))
+        assert np.all(np.abs(np.array(cents[1:]) - 10.0) < 0.05), (start, cents)
+        assert net.pose_cells()[2] == pytest.approx(10.0, abs=0.05)
+
+
 def test_wraps_mean_counts_the_router_s_shifts():
     """wraps_mean (what registered_shift adds for a frame's steps) is the mean over the
     steps of the shifts router_shift makes, run step by step: rates of both signs, up to

@@ -537,7 +537,7 @@ def test_streamed_flight_gives_the_run_of_the_dataset(short_flight):
     assert "render" in b.timing_s and "render" not in a.timing_s
 
 
-def _old_heading_target(self, key, activity, offset_rad, mid_turn_rad=0.0):
+def _old_heading_target(self, key, activity, offset_rad, mid_turn_rad=0.0, rates=None):
     """The heading injection before docs/design.md#look-alike-views: the linked pattern at
     the heading the network decodes now minus the view's offset."""
     inj_xyz = self.net_xyz.injection(key, activity)
@@ -548,10 +548,10 @@ def _old_heading_target(self, key, activity, offset_rad, mid_turn_rad=0.0):
 
 def _best_match_injects(orig):
     """The injection of a view's best template only (ablation of the nearest-linked match)."""
-    def injections(self, mid_turn_rad=0.0):
+    def injections(self, mid_turn_rad=0.0, rates=None):
         if self._last_view is not None:
             self._last_view = self._last_view._replace(close_matches=min(1, self._last_view.close_matches))
-        return orig(self, mid_turn_rad)
+        return orig(self, mid_turn_rad, rates)
     return injections
 
 
