@@ -424,6 +424,7 @@ class LocalView:
         self._height = np.empty(16, dtype=np.float64)   # height each down template was seen from
         self.last_scored = 0   # templates compared by the last observation (eq. 13, at every shift)
         self._sorted = np.empty((16, size), dtype=np.float64)   # down templates, each ring's values sorted
+        self._last: tuple[np.ndarray, float] | None = None   # the last frame's template and height (learn_last)
 
     @property
     def n_templates(self) -> int:
@@ -470,6 +471,7 @@ class LocalView:
         if self.down_camera is not None:
             raise InputError("local view: this view takes down frames (observe_down)")
         profile = intensity_profile(image, p)
+        self._last = (profile, math.nan)
         self.last_scored = self._n
         diffs, shifts = match_profile(profile, self._templates[: self._n], p.shift_range_px)
         return self._decide(profile, diffs, shifts, p.new_template_threshold)
@@ -480,6 +482,7 @@ class LocalView:
         if self.down_camera is None:
             raise InputError("local view: this view takes front frames (observe); give down_camera")
         patch = ring_patch(image, yaw_rad, height_m, self.down_camera, p)
+        self._last = (patch.ravel(), float(height_m))
         diffs, shifts, curves = self._match_down(patch, p.match_threshold_ratio * p.down_template_threshold)
         view = self._decide(patch.ravel(), diffs, shifts, p.down_template_threshold, height_m)
         if view.is_new:
@@ -491,6 +494,27 @@ class LocalView:
         if not math.isfinite(offsets[0]):
             return view
         return view._replace(heading_offset_rad=float(offsets[0]), heading_measured=True)
+
+    def learn_last(self, view: ViewResult) -> ViewResult:
+        """Store the last observed frame's template as a new view cell, though it matched
+        (``view``, what :meth:`observe_down` or :meth:`observe` made of it): the loop's call
+        for a familiar view whose templates all belong to other places
+        (:attr:`slam.ratslam.RatSlamParams.learn_views_here`). Returns the frame's
+        ViewResult as a new view (its template the only match, the most active cell) that
+        keeps the heading offset measured against the best match: the ground's pattern is
+        world-aligned, so a look-alike's bearing shift measures the heading as well as the
+        place's own template would (docs/design.md#views-of-this-place)."""
+        if self._last is None:
+            raise InputError("local view: learn_last needs an observed frame")
+        template, height_m = self._last
+        self._last = None   # a frame is learnt once
+        k = self._append(template, height_m)
+        act = self._activity[: self._n]
+        act[k] = self.params.activity_peak
+        best_offset = view.match_offsets_rad[:1] if view.match_offsets_rad.size else np.full(1, math.nan)
+        return ViewResult(k, True, view.difference, 0, act.copy(), view.heading_offset_rad, view.heading_measured,
+                          matches=np.array([k], dtype=np.int64), match_offsets_rad=best_offset.copy(), close_matches=1,
+                          match_differences=np.zeros(1), match_limit=math.inf)
 
     def _heading_offset(self, k: int, diffs: np.ndarray, shifts: np.ndarray, curves: np.ndarray,
                         height_m: float) -> float:

@@ -118,6 +118,12 @@ class RatSlamParams:
         over `laps` seeds 0-4, but the worst minute's growth after the fifth rose on
         three seeds (to 17.2, 18.7, 14.0 %) and `laps_hover` seed 3 went 0.36 -> 0.46 m
         (docs/design.md#registered-injection).
+    learn_views_here : a familiar view none of whose templates (within the threshold, and
+        learnt within ``inject_max_height_m`` of the height now) has its links within
+        ``inject_max_map_m`` of the estimate is learnt as a new template of this place
+        (:meth:`slam.local_view.LocalView.learn_last`). In a repetitive world the first
+        pass matches look-alikes a ground period away at most places and learns nothing
+        there, so no view of those places can ever inject (docs/design.md#views-of-this-place).
     """
 
     cell_size_m: float = 1.0
@@ -130,6 +136,7 @@ class RatSlamParams:
     heading_gain: float = 0.3
     max_heading_offset_deg: float = 10.0
     inject_registered: bool = False
+    learn_views_here: bool = False
 
     def __post_init__(self) -> None:
         from hwsim.params import check_bool, check_integer
@@ -137,6 +144,7 @@ class RatSlamParams:
         check_field(self, "cell_size_m", positive=True)
         check_field(self, "inject_familiar_views", check_bool)
         check_field(self, "inject_registered", check_bool)
+        check_field(self, "learn_views_here", check_bool)
         check_field(self, "inject_min_age_templates", check_integer, minimum=0)
         check_field(self, "heading_gain", nonneg=True)
         check_field(self, "inject_max_map_m", positive=True)
@@ -313,6 +321,7 @@ class RatSlam:
         self._link_experience: dict[int, int] = {}   # the experience the loop was at then
         self.split_frames = {"pose_cells_xyz": 0, "pose_cells_yaw": 0}
         self.views_injected = 0
+        self.views_learnt_here = 0   # familiar views learnt as templates of this place (learn_views_here)
         self.heading_corrections = 0
         self.t_s = 0.0
         self.frame_index = 0
@@ -506,8 +515,26 @@ class RatSlam:
             if frame.down_image is None:
                 raise InputError("slam: the local view uses the down camera, but this frame has no down image")
             est_xyz, est_yaw = self.em.current_pose()   # the estimate's heading and height, never the truth
-            return self.local_view.observe_down(frame.down_image, est_yaw, float(est_xyz[2]))
-        return self.local_view.observe(frame.image)
+            view = self.local_view.observe_down(frame.down_image, est_yaw, float(est_xyz[2]))
+        else:
+            view = self.local_view.observe(frame.image)
+        if self.config.ratslam.learn_views_here and not view.is_new and not self._placed_here(view):
+            view = self.local_view.learn_last(view)
+            self.views_learnt_here += 1
+        return view
+
+    def _placed_here(self, view: ViewResult) -> bool:
+        """Whether a template the view matches within the threshold, learnt within
+        ``inject_max_height_m`` of the height now, has its links within ``inject_max_map_m``
+        of the estimate (``learn_views_here``)."""
+        cfg = self.config.ratslam
+        here_xyz = self.em.current_pose()[0]
+        ids = [int(j) for j in view.matches[: view.close_matches] if int(j) in self._link_pose
+               and abs(float(here_xyz[2]) - self._link_height[int(j)]) <= cfg.inject_max_height_m]
+        if not ids:
+            return False
+        where = self._link_places(ids)
+        return bool(np.min(np.hypot(where[:, 0] - here_xyz[0], where[:, 1] - here_xyz[1])) <= cfg.inject_max_map_m)
 
     def pose_cells(self) -> NDArray[np.float64]:
         """P of eqs. (27)-(28): the (x', y', z') network's pose and the heading network's theta'."""
@@ -765,6 +792,7 @@ def run_ratslam(dataset, config: RatSlamConfig | None = None, progress: bool = F
         "view_templates": int(slam.local_view.n_templates),
         "view_camera": "down" if slam.local_view.heading_invariant else "front",
         "views_injected": int(slam.views_injected),
+        "views_learnt_here": int(slam.views_learnt_here),
         "heading_corrections": int(slam.heading_corrections),
         "frames": int(n),
         "flight_time_s": flight,

@@ -16,7 +16,7 @@ from slam.datasets import simulate
 from slam.errors import InputError
 from slam.local_view import LocalViewParams
 from slam.odometry import OdometryParams
-from slam.ratslam import (NetworkSilent, RatSlamConfig, RatSlamParams, config_from_mapping, rmse_m, run_ratslam,
+from slam.ratslam import (FrameInput, NetworkSilent, RatSlamConfig, RatSlamParams, config_from_mapping, rmse_m, run_ratslam,
                           simulation_config_for, write_run)
 from slam.trajectories import write_tum
 from hwsim.errors import ParameterError
@@ -64,7 +64,7 @@ def test_outputs_are_written(short_run):
     for key in ("rmse_m", "odometry_rmse_m", "odometry_source", "loop_closures", "false_closures",
                 "closure_true_distance_max_m", "experiences", "frames", "flight_time_s", "wall_time_s",
                 "neuron_reset", "silent_steps", "split_frames", "memristor_drift", "views_injected",
-                "heading_corrections"):
+                "views_learnt_here", "heading_corrections"):
         assert key in m, key
     assert m["frames"] == 61 and m["experiences"] >= 1
     assert m["odometry_source"] == "visual_inertial" and m["neuron_reset"] == "alternating"
@@ -727,6 +727,31 @@ def test_registered_injection_moves_the_pattern_by_the_remainders(short_dataset,
     want = net.links.offset[key] - net.phase if registered else np.zeros(3)
     assert np.all(np.abs(want[:2]) > 0.05) or not registered   # a shift to see
     np.testing.assert_allclose(moved - base, want, atol=1e-9)
+
+
+@pytest.mark.parametrize("here, moved_m, learnt", [(True, 1.9, False), (True, 2.1, True), (False, 2.1, False)])
+def test_a_view_of_another_place_is_learnt_here(short_dataset, here, moved_m, learnt):
+    """``learn_views_here``: the frame of the learnt view, seen again with the estimate
+    moved ``moved_m`` in the map, matches its template exactly; within ``inject_max_map_m``
+    (2 m) of the template's links it is that template (and would inject), beyond it the
+    template belongs to another place, and the frame is learnt as a new template of this
+    one, linked to the packets here (docs/design.md#views-of-this-place). Off (the
+    ablation), the look-alike is taken and nothing is learnt."""
+    slam, key = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0, learn_views_here=here))
+    slam.em.integrate([moved_m, 0.0, 0.0], 0.0)
+    frame = FrameInput(None, short_dataset.down_frames[0], 0.1, np.zeros(3), 0.0)
+    view = slam.see(frame)
+    assert view.difference == 0.0   # the same image at the same heading and height
+    assert view.is_new == learnt and slam.views_learnt_here == int(learnt)
+    if learnt:   # a frame is learnt once
+        with pytest.raises(InputError, match="learn_last"):
+            slam.local_view.learn_last(view)
+    assert slam.local_view.n_templates == 1 + int(learnt)
+    assert view.template_id == (1 if learnt else key) and list(view.matches) == [view.template_id]
+    slam.map(view, None)
+    slam.learn(view)
+    if learnt:   # its links are where the loop is now: the next frame here finds it placed
+        assert slam._placed_here(slam.see(frame)) and slam.local_view.n_templates == 2
 
 
 @pytest.mark.parametrize("moved_m, injects", [(0.0, True), (1.9, True), (2.1, False)])
