@@ -205,7 +205,9 @@ class ViewResult(NamedTuple):
         (the apex of the V through the differences at the best shift and its neighbours,
         :func:`refine_shift`), as an angle: how far the estimated heading is off now,
         relative to its error when the template was learnt
-        (docs/design.md#heading-from-views); 0 for front views.
+        (docs/design.md#heading-from-views); 0 for front views. Measured against the best
+        match among the templates learnt as new, not those of
+        :meth:`LocalView.learn_last` (docs/design.md#views-of-this-place).
     heading_measured : the offset was measured (a familiar down view centred on the nadir).
     matches : every template the frame matches (difference within the threshold that makes
         a view familiar), best first; a new view: its new template only. In a repetitive
@@ -424,6 +426,8 @@ class LocalView:
         self._height = np.empty(16, dtype=np.float64)   # height each down template was seen from
         self.last_scored = 0   # templates compared by the last observation (eq. 13, at every shift)
         self._sorted = np.empty((16, size), dtype=np.float64)   # down templates, each ring's values sorted
+        # a template learnt as new (True) or by learn_last (False: no heading reference)
+        self._reference = np.empty(16, dtype=bool)
         self._last: tuple[np.ndarray, float] | None = None   # the last frame's template and height (learn_last)
 
     @property
@@ -444,19 +448,21 @@ class LocalView:
         """View-cell activity V (n_templates,), a copy."""
         return self._activity[: self._n].copy()
 
-    def _append(self, profile: np.ndarray, height_m: float = math.nan) -> int:
+    def _append(self, profile: np.ndarray, height_m: float = math.nan, reference: bool = True) -> int:
         if self._n == self._templates.shape[0]:
             # double the capacity: amortised O(1) growth without per-template objects
             self._templates = np.concatenate([self._templates, np.empty_like(self._templates)])
             self._activity = np.concatenate([self._activity, np.zeros_like(self._activity)])
             self._height = np.concatenate([self._height, np.empty_like(self._height)])
             self._sorted = np.concatenate([self._sorted, np.empty_like(self._sorted)])
+            self._reference = np.concatenate([self._reference, np.empty_like(self._reference)])
         self._templates[self._n] = profile
         if self.down_camera is not None:
             p = self.params
             self._sorted[self._n] = np.sort(profile.reshape(p.ring_count, p.bearing_count), axis=1).ravel()
         self._activity[self._n] = 0.0
         self._height[self._n] = height_m
+        self._reference[self._n] = reference
         self._n += 1
         return self._n - 1
 
@@ -491,9 +497,13 @@ class LocalView:
         offsets = np.array([self._heading_offset(j, diffs, shifts, curves, height_m) if centred else math.nan
                             for j in view.matches])
         view = view._replace(match_offsets_rad=offsets)
-        if not math.isfinite(offsets[0]):
+        # the heading: the best match among the templates learnt as new; one learnt by
+        # learn_last measures only the error relative to its own, already corrected
+        # (docs/design.md#views-of-this-place)
+        ref = np.flatnonzero(self._reference[view.matches])
+        if not ref.size or not math.isfinite(offsets[ref[0]]):
             return view
-        return view._replace(heading_offset_rad=float(offsets[0]), heading_measured=True)
+        return view._replace(heading_offset_rad=float(offsets[ref[0]]), heading_measured=True)
 
     def learn_last(self, view: ViewResult) -> ViewResult:
         """Store the last observed frame's template as a new view cell, though it matched
@@ -501,19 +511,21 @@ class LocalView:
         for a familiar view whose templates all belong to other places
         (:attr:`slam.ratslam.RatSlamParams.learn_views_here`). Returns the frame's
         ViewResult as a new view (its template the only match, the most active cell) that
-        keeps the heading offset measured against the best match: the ground's pattern is
+        keeps the heading offset measured against the look-alike: the ground's pattern is
         world-aligned, so a look-alike's bearing shift measures the heading as well as the
-        place's own template would (docs/design.md#views-of-this-place)."""
+        place's own template would. The template is no heading reference
+        (:attr:`ViewResult.heading_offset_rad`): matched later, it would measure the error
+        relative to its own, and the heading would drift down a chain of such templates
+        (docs/design.md#views-of-this-place)."""
         if self._last is None:
             raise InputError("local view: learn_last needs an observed frame")
         template, height_m = self._last
         self._last = None   # a frame is learnt once
-        k = self._append(template, height_m)
+        k = self._append(template, height_m, reference=False)
         act = self._activity[: self._n]
         act[k] = self.params.activity_peak
-        best_offset = view.match_offsets_rad[:1] if view.match_offsets_rad.size else np.full(1, math.nan)
         return ViewResult(k, True, view.difference, 0, act.copy(), view.heading_offset_rad, view.heading_measured,
-                          matches=np.array([k], dtype=np.int64), match_offsets_rad=best_offset.copy(), close_matches=1,
+                          matches=np.array([k], dtype=np.int64), match_offsets_rad=np.full(1, math.nan), close_matches=1,
                           match_differences=np.zeros(1), match_limit=math.inf)
 
     def _heading_offset(self, k: int, diffs: np.ndarray, shifts: np.ndarray, curves: np.ndarray,

@@ -124,6 +124,10 @@ class RatSlamParams:
         (:meth:`slam.local_view.LocalView.learn_last`). In a repetitive world the first
         pass matches look-alikes a ground period away at most places and learns nothing
         there, so no view of those places can ever inject (docs/design.md#views-of-this-place).
+        Over the whole evaluation (seeds 0-4) it held the laps' map (worst minute after the
+        fifth 3.8 % against 13.5, `laps_hover` 3.0 against 27.6) but cost `hover` its
+        heading through the hover (RMSE 0.54 -> 1.00 m mean, seed 0 above its odometry):
+        not the default yet.
     """
 
     cell_size_m: float = 1.0
@@ -556,7 +560,8 @@ class RatSlam:
         free = self.local_view.heading_invariant
         # per match its plausible heading offset, NaN where none (a new or front view: all NaN)
         offsets = [o if self._plausible(o) is not None else math.nan for o in map(float, view.match_offsets_rad)]
-        offset = None if math.isnan(offsets[0]) else offsets[0]   # the best's (matches[0] = template_id)
+        # the heading's: the view's measurement (against the best template learnt as new)
+        offset = self._plausible(view.heading_offset_rad) if view.heading_measured else None
         vdist = view.match_view_distances()
         upd = self.em.match(pc, view.matches, heading_free=free, heading_offset_rad=offsets, view_distance=vdist)
         if upd.created:

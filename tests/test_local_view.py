@@ -425,3 +425,36 @@ def test_a_view_of_a_repetitive_world_matches_its_look_alikes(ground):
 def test_match_threshold_ratio_below_one_is_refused():
     with pytest.raises(ParameterError, match="match_threshold_ratio"):
         LocalViewParams(match_threshold_ratio=0.9)
+
+
+def test_a_template_learnt_here_is_no_heading_reference(ground):
+    """``learn_last`` (the loop's views of this place, docs/design.md#views-of-this-place):
+    the frame's template is stored though it matched, keeps the offset measured against
+    the template it matched, and is no heading reference afterwards. A place is learnt
+    facing east; the drone comes back turned 11 degrees with the estimate still east
+    (offset -11 degrees, within a bearing, the bound of the turned-view test); that frame
+    is learnt. Seen again the same way, the frame matches the learnt-here template best (the
+    same image) and the first one too: its heading is measured against the first (-11
+    degrees), while the learnt-here one alone would say 0 (the ablation, its own offset in
+    ``match_offsets_rad``)."""
+    world, _ = ground
+    lv = LocalView(LocalViewParams(), DOWN_CAMERA)
+    x, y, z = 1.0, 2.0, 4.0
+    first = lv.observe_down(render(world, DOWN_CAMERA, (x, y, z), 0.0), 0.0, z)
+    assert first.is_new and first.template_id == 0
+    with pytest.raises(InputError, match="learn_last"):
+        LocalView(LocalViewParams(), DOWN_CAMERA).learn_last(first)
+    turned = render(world, DOWN_CAMERA, (x, y, z), math.radians(11.0))
+    seen = lv.observe_down(turned, 0.0, z)
+    assert (seen.template_id, seen.is_new, seen.heading_measured) == (0, False, True)
+    assert abs(seen.heading_offset_rad + math.radians(11.0)) <= BEARING_BIN
+    here = lv.learn_last(seen)
+    assert (here.template_id, here.is_new, lv.n_templates) == (1, True, 2)
+    assert list(here.matches) == [1] and here.heading_measured
+    assert here.heading_offset_rad == seen.heading_offset_rad
+    again = lv.observe_down(turned, 0.0, z)
+    assert list(again.matches[:2]) == [1, 0] and again.difference == 0.0
+    own = again.match_offsets_rad[0]
+    assert abs(own) <= BEARING_BIN / 2   # the learnt-here template: its own patch, no turn
+    assert again.heading_measured and again.heading_offset_rad == again.match_offsets_rad[1]
+    assert abs(again.heading_offset_rad + math.radians(11.0)) <= BEARING_BIN

@@ -594,7 +594,11 @@ def _square_laps(tmp_path_factory, monkeypatch_target=None, laps=3, config=None,
 def square_laps(tmp_path_factory):
     # the ablation shows on the second lap: two laps of it
     return {"now": _square_laps(tmp_path_factory),
-            "old": _square_laps(tmp_path_factory, _old_heading_target, laps=2),
+            # views of this place off: with a template at every place the views hold the
+            # (x', y', z') packet on the first lap's cells even with the heading network lost
+            # (measured: 0 experiences made in the second lap at 180 deg off)
+            "old": _square_laps(tmp_path_factory, _old_heading_target, laps=2,
+                                config=RatSlamConfig(ratslam=RatSlamParams(learn_views_here=False))),
             "best only": _square_laps(tmp_path_factory,
                                       config=RatSlamConfig(local_view=LocalViewParams(match_threshold_ratio=1.0))),
             "best injects": _square_laps(tmp_path_factory, injections=_best_match_injects)}
@@ -628,7 +632,9 @@ def test_revisited_laps_reuse_their_experiences(square_laps):
     lost through the turns (the old target) makes the packet disagree with the first lap's
     experiences, and the second lap maps the square again; and with a view's matches only
     within the new-template threshold the map makes more experiences (measured: 115
-    against 99)."""
+    against 99). The first ablation runs without ``learn_views_here``: with it the views of
+    every place hold the packet on the first lap's cells whatever the heading network does
+    (docs/design.md#views-of-this-place)."""
     res, _, made, n_exp = square_laps["now"]
     _, _, old_made, _ = square_laps["old"]
     best_only = square_laps["best only"][0]
