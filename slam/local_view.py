@@ -206,8 +206,9 @@ class ViewResult(NamedTuple):
         :func:`refine_shift`), as an angle: how far the estimated heading is off now,
         relative to its error when the template was learnt
         (docs/design.md#heading-from-views); 0 for front views. Measured against the best
-        match among the templates learnt as new, not those of
-        :meth:`LocalView.learn_last` (docs/design.md#views-of-this-place).
+        match among the templates learnt as new where that match measures one, else
+        against the best match (a template of :meth:`LocalView.learn_last`,
+        docs/design.md#views-of-this-place).
     heading_measured : the offset was measured (a familiar down view centred on the nadir).
     matches : every template the frame matches (difference within the threshold that makes
         a view familiar), best first; a new view: its new template only. In a repetitive
@@ -497,13 +498,16 @@ class LocalView:
         offsets = np.array([self._heading_offset(j, diffs, shifts, curves, height_m) if centred else math.nan
                             for j in view.matches])
         view = view._replace(match_offsets_rad=offsets)
-        # the heading: the best match among the templates learnt as new; one learnt by
-        # learn_last measures only the error relative to its own, already corrected
-        # (docs/design.md#views-of-this-place)
+        # the heading: the best match among the templates learnt as new, where it measures
+        # one; else the best match (one learnt by learn_last measures the error relative to
+        # its own, already corrected: a reference of last resort, e.g. through a hover,
+        # docs/design.md#views-of-this-place)
         ref = np.flatnonzero(self._reference[view.matches])
-        if not ref.size or not math.isfinite(offsets[ref[0]]):
+        if ref.size and math.isfinite(offsets[ref[0]]):
+            return view._replace(heading_offset_rad=float(offsets[ref[0]]), heading_measured=True)
+        if not math.isfinite(offsets[0]):
             return view
-        return view._replace(heading_offset_rad=float(offsets[ref[0]]), heading_measured=True)
+        return view._replace(heading_offset_rad=float(offsets[0]), heading_measured=True)
 
     def learn_last(self, view: ViewResult) -> ViewResult:
         """Store the last observed frame's template as a new view cell, though it matched
@@ -513,10 +517,10 @@ class LocalView:
         ViewResult as a new view (its template the only match, the most active cell) that
         keeps the heading offset measured against the look-alike: the ground's pattern is
         world-aligned, so a look-alike's bearing shift measures the heading as well as the
-        place's own template would. The template is no heading reference
-        (:attr:`ViewResult.heading_offset_rad`): matched later, it would measure the error
-        relative to its own, and the heading would drift down a chain of such templates
-        (docs/design.md#views-of-this-place)."""
+        place's own template would. The template is a heading reference only where no
+        template learnt as new measures one (:attr:`ViewResult.heading_offset_rad`):
+        matched later, it measures the error relative to its own, and the heading can
+        drift down a chain of such templates (docs/design.md#views-of-this-place)."""
         if self._last is None:
             raise InputError("local view: learn_last needs an observed frame")
         template, height_m = self._last

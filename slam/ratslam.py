@@ -124,10 +124,9 @@ class RatSlamParams:
         (:meth:`slam.local_view.LocalView.learn_last`). In a repetitive world the first
         pass matches look-alikes a ground period away at most places and learns nothing
         there, so no view of those places can ever inject (docs/design.md#views-of-this-place).
-        Over the whole evaluation (seeds 0-4) it held the laps' map (worst minute after the
-        fifth 3.8 % against 13.5, `laps_hover` 3.0 against 27.6) but cost `hover` its
-        heading through the hover (RMSE 0.54 -> 1.00 m mean, seed 0 above its odometry):
-        not the default yet.
+        Only at a steady height (:data:`LEARN_MAX_CLIMB_M_S`). True (the default): over the
+        whole evaluation (seeds 0-4) the worst minute's growth after the fifth is 4.2 % on
+        `laps` (13.5 without) and 4.4 % on `laps_hover` (27.6).
     """
 
     cell_size_m: float = 1.0
@@ -140,7 +139,7 @@ class RatSlamParams:
     heading_gain: float = 0.3
     max_heading_offset_deg: float = 10.0
     inject_registered: bool = False
-    learn_views_here: bool = False
+    learn_views_here: bool = True
 
     def __post_init__(self) -> None:
         from hwsim.params import check_bool, check_integer
@@ -158,6 +157,13 @@ class RatSlamParams:
         check_field(self, "max_heading_offset_deg", nonneg=True)
         if not self.heading_gain <= 1:
             raise InputError(f"RatSlamParams.heading_gain: must be in [0, 1], got {self.heading_gain!r}")
+
+
+#: learn_views_here learns only while the estimate's height changes slower than this (m/s),
+#: frame to frame: the climbs of T2, T5, `hover` and `laps` run at a median 0.4-1.4 m/s,
+#: and the altimeter's noise (0.005 m, a frame difference of 0.07 m/s s.d. at 10 Hz) lets
+#: about 85 % of level frames through (docs/design.md#views-of-this-place)
+LEARN_MAX_CLIMB_M_S = 0.1
 
 
 def _slam_neuron() -> NeuronParams:
@@ -326,6 +332,7 @@ class RatSlam:
         self.split_frames = {"pose_cells_xyz": 0, "pose_cells_yaw": 0}
         self.views_injected = 0
         self.views_learnt_here = 0   # familiar views learnt as templates of this place (learn_views_here)
+        self._z_prev: float | None = None   # the estimate's height at the last frame's view
         self.heading_corrections = 0
         self.t_s = 0.0
         self.frame_index = 0
@@ -522,7 +529,13 @@ class RatSlam:
             view = self.local_view.observe_down(frame.down_image, est_yaw, float(est_xyz[2]))
         else:
             view = self.local_view.observe(frame.image)
-        if self.config.ratslam.learn_views_here and not view.is_new and not self._placed_here(view):
+        # views of this place are learnt at a steady height only: a climb's frames each see
+        # the ground at another scale, and a chain of templates learnt up a climb led the
+        # heading astray (docs/design.md#views-of-this-place)
+        z_now = float(self.em.current_pose()[0][2])
+        level = self._z_prev is None or abs(z_now - self._z_prev) <= LEARN_MAX_CLIMB_M_S * frame.dt_s
+        self._z_prev = z_now
+        if self.config.ratslam.learn_views_here and level and not view.is_new and not self._placed_here(view):
             view = self.local_view.learn_last(view)
             self.views_learnt_here += 1
         return view

@@ -427,10 +427,11 @@ def test_match_threshold_ratio_below_one_is_refused():
         LocalViewParams(match_threshold_ratio=0.9)
 
 
-def test_a_template_learnt_here_is_no_heading_reference(ground):
+def test_a_template_learnt_here_gives_way_for_the_heading(ground):
     """``learn_last`` (the loop's views of this place, docs/design.md#views-of-this-place):
     the frame's template is stored though it matched, keeps the offset measured against
-    the template it matched, and is no heading reference afterwards. A place is learnt
+    the template it matched, and afterwards gives way for the heading to a template learnt
+    as new that measures one. A place is learnt
     facing east; the drone comes back turned 11 degrees with the estimate still east
     (offset -11 degrees, within a bearing, the bound of the turned-view test); that frame
     is learnt. Seen again the same way, the frame matches the learnt-here template best (the

@@ -760,6 +760,24 @@ def test_a_view_of_another_place_is_learnt_here(short_dataset, here, moved_m, le
         assert slam._placed_here(slam.see(frame)) and slam.local_view.n_templates == 2
 
 
+@pytest.mark.parametrize("climb_m, learnt", [(0.005, True), (0.05, False)])
+def test_views_of_this_place_are_learnt_at_a_steady_height(short_dataset, climb_m, learnt):
+    """``learn_views_here`` learns only while the estimate's height changes by at most
+    ``LEARN_MAX_CLIMB_M_S`` (0.1 m/s) from the last frame's view: the frame that would be
+    learnt 2.1 m from the template's links (test above), its last view ``climb_m`` lower,
+    0.1 s before: 0.05 m/s is level (learnt), 0.5 m/s a climb (not learnt, the view taken
+    as the look-alike's)."""
+    from slam.ratslam import LEARN_MAX_CLIMB_M_S
+
+    assert 0.005 / 0.1 < LEARN_MAX_CLIMB_M_S < 0.05 / 0.1
+    slam, key = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0, learn_views_here=True))
+    slam.em.integrate([2.1, 0.0, 0.0], 0.0)
+    slam._z_prev = float(slam.em.current_pose()[0][2]) - climb_m
+    view = slam.see(FrameInput(None, short_dataset.down_frames[0], 0.1, np.zeros(3), 0.0))
+    assert view.is_new == learnt and slam.views_learnt_here == int(learnt)
+    assert view.template_id == (1 if learnt else key)
+
+
 @pytest.mark.parametrize("moved_m, injects", [(0.0, True), (1.9, True), (2.1, False)])
 def test_the_map_chooses_which_look_alike_injects(short_dataset, moved_m, injects):
     """Of a view's look-alike templates, the one linked nearest the estimate in the map
