@@ -427,7 +427,7 @@ class LocalView:
         self._height = np.empty(16, dtype=np.float64)   # height each down template was seen from
         self.last_scored = 0   # templates compared by the last observation (eq. 13, at every shift)
         self._sorted = np.empty((16, size), dtype=np.float64)   # down templates, each ring's values sorted
-        # a template learnt as new (True) or by learn_last (False: no heading reference)
+        # a template learnt as new (True) or by learn_last (False: a heading reference of last resort)
         self._reference = np.empty(16, dtype=bool)
         self._last: tuple[np.ndarray, float] | None = None   # the last frame's template and height (learn_last)
 
