@@ -394,21 +394,13 @@ class RatSlam:
         cfg, view = self.config, self._last_view
         if view is None or view.is_new or not cfg.ratslam.inject_familiar_views:
             return None, None
-        newest = self.local_view.n_templates - 1
-        here_xyz = self.em.current_pose()[0]
-        height = float(here_xyz[2])
-        pos = [i for i, j in enumerate(view.matches[: view.close_matches])
-               if newest - j >= cfg.ratslam.inject_min_age_templates and int(j) in self._link_pose
-               and abs(height - self._link_height[int(j)]) <= cfg.ratslam.inject_max_height_m]
-        ids = [int(view.matches[i]) for i in pos]
-        if not ids:
+        pos, dist_m = self._linked_matches(view, cfg.ratslam.inject_min_age_templates)
+        if not pos:
             return None, None
-        where = self._link_places(ids)
-        dist_m = np.hypot(where[:, 0] - here_xyz[0], where[:, 1] - here_xyz[1])
         best = int(np.argmin(dist_m))
         if not dist_m[best] <= cfg.ratslam.inject_max_map_m:
             return None, None
-        k = ids[best]
+        k = int(view.matches[pos[best]])
         n = np.array(self.config.pose_cells_xyz.shape, dtype=np.float64)
         d = np.abs(self.net_xyz.pose_cells() - self._link_pose[k][:3]) % n
         d = np.minimum(d, n - d)
@@ -418,6 +410,22 @@ class RatSlam:
         offset = self._plausible(float(view.match_offsets_rad[pos[best]])) or 0.0
         self.views_injected += 1
         return self._inject_links(k, float(view.activity[view.template_id]), offset, mid_turn_rad, rates)
+
+    def _linked_matches(self, view: ViewResult, min_age: int) -> tuple[list[int], NDArray[np.float64]]:
+        """Of the view's matches within the threshold, those with links, at least
+        ``min_age`` templates old and learnt within ``inject_max_height_m`` of the height
+        now: their positions in ``view.matches`` and the map distance (x, y) from the
+        estimate to where their links were learnt (m)."""
+        here_xyz = self.em.current_pose()[0]
+        height = float(here_xyz[2])
+        newest = self.local_view.n_templates - 1
+        gate = self.config.ratslam.inject_max_height_m
+        pos = [i for i, j in enumerate(view.matches[: view.close_matches])
+               if newest - j >= min_age and int(j) in self._link_pose and abs(height - self._link_height[int(j)]) <= gate]
+        if not pos:
+            return pos, np.zeros(0)
+        where = self._link_places([int(view.matches[i]) for i in pos])
+        return pos, np.hypot(where[:, 0] - here_xyz[0], where[:, 1] - here_xyz[1])
 
     def _link_places(self, ids: list[int]) -> NDArray[np.float64]:
         """Where in the map each template's links were learnt (k, 3): the experience the
@@ -541,17 +549,10 @@ class RatSlam:
         return view
 
     def _placed_here(self, view: ViewResult) -> bool:
-        """Whether a template the view matches within the threshold, learnt within
-        ``inject_max_height_m`` of the height now, has its links within ``inject_max_map_m``
-        of the estimate (``learn_views_here``)."""
-        cfg = self.config.ratslam
-        here_xyz = self.em.current_pose()[0]
-        ids = [int(j) for j in view.matches[: view.close_matches] if int(j) in self._link_pose
-               and abs(float(here_xyz[2]) - self._link_height[int(j)]) <= cfg.inject_max_height_m]
-        if not ids:
-            return False
-        where = self._link_places(ids)
-        return bool(np.min(np.hypot(where[:, 0] - here_xyz[0], where[:, 1] - here_xyz[1])) <= cfg.inject_max_map_m)
+        """Whether a template the view matches has its links within ``inject_max_map_m`` of
+        the estimate (:meth:`_linked_matches` at any age; ``learn_views_here``)."""
+        _, dist_m = self._linked_matches(view, 0)
+        return bool(dist_m.size and dist_m.min() <= self.config.ratslam.inject_max_map_m)
 
     def pose_cells(self) -> NDArray[np.float64]:
         """P of eqs. (27)-(28): the (x', y', z') network's pose and the heading network's theta'."""

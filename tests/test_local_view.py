@@ -459,3 +459,30 @@ def test_a_template_learnt_here_gives_way_for_the_heading(ground):
     assert abs(own) <= BEARING_BIN / 2   # the learnt-here template: its own patch, no turn
     assert again.heading_measured and again.heading_offset_rad == again.match_offsets_rad[1]
     assert abs(again.heading_offset_rad + math.radians(11.0)) <= BEARING_BIN
+
+
+def test_a_template_learnt_here_measures_the_heading_where_no_other_does(ground):
+    """The heading's reference of last resort (docs/design.md#views-of-this-place: through
+    a hover the templates learnt as new that a frame matches may measure no heading). As
+    in the test above, but the first template's height is recorded 2x (seen from
+    elsewhere: ``heading_height_tolerance`` refuses its heading): the frame's heading then
+    comes from the learnt-here template (its own patch: 0 within half a bearing). The
+    ablation: without the learnt-here template the same frame measures no heading."""
+    world, _ = ground
+    x, y, z = 1.0, 2.0, 4.0
+    turned = render(world, DOWN_CAMERA, (x, y, z), math.radians(11.0))
+    views = {}
+    for learn in (True, False):
+        lv = LocalView(LocalViewParams(), DOWN_CAMERA)
+        lv.observe_down(render(world, DOWN_CAMERA, (x, y, z), 0.0), 0.0, z)
+        seen = lv.observe_down(turned, 0.0, z)
+        assert seen.heading_measured and not seen.is_new
+        if learn:
+            lv.learn_last(seen)
+        lv._height[0] = 2.0 * z
+        views[learn] = lv.observe_down(turned, 0.0, z)
+    again = views[True]
+    assert list(again.matches[:2]) == [1, 0] and math.isnan(again.match_offsets_rad[1])
+    assert again.heading_measured and again.heading_offset_rad == again.match_offsets_rad[0]
+    assert abs(again.heading_offset_rad) <= BEARING_BIN / 2
+    assert list(views[False].matches) == [0] and not views[False].heading_measured

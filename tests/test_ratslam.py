@@ -760,6 +760,23 @@ def test_a_view_of_another_place_is_learnt_here(short_dataset, here, moved_m, le
         assert slam._placed_here(slam.see(frame)) and slam.local_view.n_templates == 2
 
 
+@pytest.mark.parametrize("measured", [True, False])
+def test_a_view_learnt_here_corrects_the_heading_it_measured(short_dataset, measured):
+    """A frame learnt as a template of this place keeps the heading offset it measured
+    against the look-alike (``LocalView.learn_last``), and the map's heading is corrected by
+    it as by any familiar view's: by -heading_gain x offset (docs/design.md#views-of-this-place;
+    without it `laps` seed 0 was 0.505 m against 0.207). The ablation: the same new view
+    without a measurement leaves the heading alone."""
+    slam, _ = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0))
+    new = slam._last_view._replace(is_new=True, template_id=7, matches=np.array([7]),
+                                   heading_offset_rad=0.05, heading_measured=measured)
+    yaw0 = float(slam.em.current_pose()[1])
+    slam.map(new, None)
+    turned = float(slam.em.current_pose()[1]) - yaw0
+    assert slam.heading_corrections == int(measured)
+    assert turned == pytest.approx(-slam.config.ratslam.heading_gain * 0.05 if measured else 0.0, abs=1e-12)
+
+
 @pytest.mark.parametrize("climb_m, learnt", [(0.005, True), (0.05, False)])
 def test_views_of_this_place_are_learnt_at_a_steady_height(short_dataset, climb_m, learnt):
     """``learn_views_here`` learns only while the estimate's height changes by at most
