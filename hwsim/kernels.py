@@ -5,7 +5,8 @@ Two families, each with a plain reference elsewhere that the tests hold it to:
 - MLIF neuron steps (:mod:`hwsim.neuron` has the numpy reference): ``exact_step``,
   ``incremental_step`` and ``euler_step`` over a whole population, and the per-block
   ``exact_block`` / ``incremental_block`` / ``euler_block`` that a caller's own compiled
-  loop may call (``slam._pose_cells_numba`` does). Arguments are bundles, not long
+  loop may call (``slam._pose_cells_numba`` does); ``population_step`` is the whole of
+  ``MLIFPopulation.step`` in one call. Arguments are bundles, not long
   positional lists: the state arrays of a population (:class:`NeuronState`) and its
   constants (:class:`NeuronConstants`, from :func:`neuron_constants`).
 - The event-driven crossbar read (:mod:`hwsim.crossbar`): ``crossbar_read`` with the
@@ -54,9 +55,9 @@ __all__ = ["NeuronConstants", "NeuronState", "ReadArrays", "neuron_constants", "
            "exact_block", "exact_step", "incremental_block", "incremental_step", "euler_block", "euler_step",
            "clock_flip", "flip_all", "sync_cache", "crossbar_read", "crossbar_read_columns", "crossbar_mark_tiles",
            "crossbar_count_rows", "incremental_cells", "exact_cells", "euler_cells", "exact_batch", "exact_batch_plain",
-           "sum_of", "count_sum", "INCREMENTAL_D_MAX", "series_block", "series_step", "series_cells",
+           "sum_of", "INCREMENTAL_D_MAX", "series_block", "series_step", "series_cells",
            "series_cross", "SERIES_U_MAX", "SERIES_HG_MAX",
-           "SERIAL_MAX_CELLS", "V_SNAP_V"]
+           "SERIAL_MAX_CELLS", "V_SNAP_V", "population_step", "SERIES", "INCREMENTAL", "EXACT", "EULER"]
 
 _OPTS = dict(nogil=True, cache=True, fastmath=False, error_model="numpy")
 # the fast loops: selects instead of branches and reductions that may be reassociated,
@@ -685,42 +686,53 @@ _XCHUNK = 64
 
 
 @nb.njit(**_FAST)
-def _series_flagged(st, current, cst, flagged, n_flag, old_v, old_p, base, e_src, e_mem, e_rst):
-    """The flagged cells of a series pass (cells base + flagged[:n_flag], their state at the
-    step's start in old_v / old_p at the same positions): the single crossings by series
-    (:func:`_series_cross_lane` over chunks of cells), the rest (and where that declines)
-    by the exact path with a sync. Returns the three energies added to (e_src, e_mem, e_rst)."""
+def _series_lanes(buf, dt, c_f, v_th, v_reset, m02, k2, ron2, roff2, flip_on_spike):
+    """:func:`_series_cross_lane` over the _XCHUNK lanes of ``buf`` (rows of _XCHUNK: v, phi,
+    polarity, I, carried M, carried 1/M; then ok as 1.0 / 0.0, v, phi, polarity, first,
+    source, memristor). A function of its own over rows of one array with a fixed trip
+    count, so that LLVM proves the rows apart and vectorises the loop: inside
+    _series_flagged, over thirteen arrays of their own, it stayed scalar (measured: a step
+    in which all 32,400 cells of a 30x30x36 population cross took 470 us on one thread,
+    394 us with this)."""
+    x = _XCHUNK
+    for q in range(x):
+        ok, v1, p1, o1, h, src, mem = _series_cross_lane(buf[q], buf[x + q], buf[2 * x + q], buf[3 * x + q],
+                                                         buf[4 * x + q], buf[5 * x + q], dt, c_f, v_th, v_reset,
+                                                         m02, k2, ron2, roff2, flip_on_spike)
+        buf[6 * x + q] = 1.0 if ok else 0.0
+        buf[7 * x + q], buf[8 * x + q], buf[9 * x + q] = v1, p1, o1
+        buf[10 * x + q], buf[11 * x + q], buf[12 * x + q] = h, src, mem
+
+
+@nb.njit(**_FAST)
+def _series_flagged(st, current, cst, flagged, n_flag, base, e_src, e_mem, e_rst):
+    """The flagged cells of a series pass (cells base + flagged[:n_flag], still in their state
+    at the step's start): the single crossings by series (:func:`_series_lanes` over chunks
+    of cells), the rest (and where that declines) by the exact path with a sync. Returns the
+    three energies added to (e_src, e_mem, e_rst)."""
     dt, c_f, v_th, v_reset = cst.dt_s, cst.c_f, cst.v_th_v, cst.v_reset_v
     m02, k2 = cst.m0_ohm * cst.m0_ohm, 2.0 * cst.k_ohm_per_c
     ron2, roff2 = cst.r_on_ohm * cst.r_on_ohm, cst.r_off_ohm * cst.r_off_ohm
     flip_on_spike = -1.0 if cst.alternating else 1.0
     rst1 = 0.5 * c_f * (v_th * v_th - v_reset * v_reset)
-    gv, gp, go, gi, gm, gg = (np.empty(_XCHUNK), np.empty(_XCHUNK), np.empty(_XCHUNK), np.empty(_XCHUNK),
-                              np.empty(_XCHUNK), np.empty(_XCHUNK))
-    rv, rp, ro, rh, rs, rm = (np.empty(_XCHUNK), np.empty(_XCHUNK), np.empty(_XCHUNK), np.empty(_XCHUNK),
-                              np.empty(_XCHUNK), np.empty(_XCHUNK))
-    rok = np.empty(_XCHUNK, dtype=np.bool_)
+    x = _XCHUNK
+    buf = np.zeros(13 * x)   # rows of _XCHUNK: 0-5 the gathered inputs, 6-12 the results
     n_exact = 0
-    for c0 in range(0, n_flag, _XCHUNK):
-        nc = min(_XCHUNK, n_flag - c0)
-        for q in range(nc):  # gather, and put the start state back
-            jl = flagged[c0 + q]
-            j = base + jl
-            gv[q], gp[q] = old_v[jl], old_p[jl]
-            st.v[j], st.phi[j] = gv[q], gp[q]
-            go[q], gi[q], gm[q], gg[q] = st.polarity[j], current[j], st.m[j], st.g[j]
-        for q in range(nc):
-            ok, v1, p1, o1, h, src, mem = _series_cross_lane(gv[q], gp[q], go[q], gi[q], gm[q], gg[q], dt, c_f, v_th,
-                                                             v_reset, m02, k2, ron2, roff2, flip_on_spike)
-            rok[q], rv[q], rp[q], ro[q], rh[q], rs[q], rm[q] = ok, v1, p1, o1, h, src, mem
+    for c0 in range(0, n_flag, x):
+        nc = min(x, n_flag - c0)
+        for q in range(nc):  # gather (the lanes past nc keep the finite values of before)
+            j = base + flagged[c0 + q]
+            buf[q], buf[x + q], buf[2 * x + q] = st.v[j], st.phi[j], st.polarity[j]
+            buf[3 * x + q], buf[4 * x + q], buf[5 * x + q] = current[j], st.m[j], st.g[j]
+        _series_lanes(buf, dt, c_f, v_th, v_reset, m02, k2, ron2, roff2, flip_on_spike)
         for q in range(nc):  # scatter, in order
             j = base + flagged[c0 + q]
-            if rok[q]:
-                st.v[j], st.phi[j], st.polarity[j] = rv[q], rp[q], ro[q]
+            if buf[6 * x + q] != 0.0:
+                st.v[j], st.phi[j], st.polarity[j] = buf[7 * x + q], buf[8 * x + q], buf[9 * x + q]
                 st.count[j] = 1
-                st.first[j] = rh[q]
-                e_src += rs[q]
-                e_mem += rm[q]
+                st.first[j] = buf[10 * x + q]
+                e_src += buf[11 * x + q]
+                e_mem += buf[12 * x + q]
                 e_rst += rst1
             else:
                 flagged[n_exact] = j   # n_exact <= c0 + q: an entry already read
@@ -732,10 +744,10 @@ def _series_flagged(st, current, cst, flagged, n_flag, old_v, old_p, base, e_src
 def series_block(st, current, cst, lo, hi, flip):
     """Series step of cells lo..hi-1 in place; returns (source, memristor, reset) J.
 
-    A vectorised pass over every cell that stores its results unconditionally (a store
-    kept conditional, "V stays V where flagged", costs LLVM the vectorisation: measured
-    half the speed) and the start state beside them; then the flagged cells, listed
-    branch-free, are put back and stepped by :func:`_series_flagged`.
+    A vectorised pass over every cell that stores unconditionally: the new state or, where
+    the cell is flagged, its start state again (a select; a store kept conditional costs
+    LLVM the vectorisation, measured half the speed). Then the flagged cells, listed
+    branch-free, are stepped by :func:`_series_flagged`.
     """
     dt, c_f, v_th = cst.dt_s, cst.c_f, cst.v_th_v
     a_c = cst.dt_over_c
@@ -747,8 +759,6 @@ def series_block(st, current, cst, lo, hi, flip):
     if flip:  # the clock's tick
         for j in range(n):
             os_[j] = -os_[j]
-    old_v = np.empty(n)
-    old_p = np.empty(n)
     e_src = 0.0
     e_cap = 0.0
     n_flag = 0
@@ -756,10 +766,8 @@ def series_block(st, current, cst, lo, hi, flip):
         vv, pp = vs[j], ps[j]
         v1, p1, flag, src, cap = _series_update(vv, pp, ins[j], ms[j], gs[j], es[j], os_[j], dt, c_f, v_th, a_c,
                                                 m02, k2, ron2, roff2)
-        old_v[j] = vv
-        old_p[j] = pp
-        vs[j] = v1
-        ps[j] = p1
+        vs[j] = vv if flag else v1   # a flagged cell keeps its start state (a select: it vectorises)
+        ps[j] = pp if flag else p1
         cs[j] = np.int32(-1) if flag else np.int32(0)
         n_flag += 1 if flag else 0
         e_src += src
@@ -772,7 +780,7 @@ def series_block(st, current, cst, lo, hi, flip):
     for j in range(n):  # branch-free: write every index, advance past the flagged ones
         flagged[min(q, n_flag)] = j
         q += 1 if cs[j] < 0 else 0
-    return _series_flagged(st, current, cst, flagged, n_flag, old_v, old_p, lo, e_src, e_mem, 0.0)
+    return _series_flagged(st, current, cst, flagged, n_flag, lo, e_src, e_mem, 0.0)
 
 
 @nb.njit(**_FAST)
@@ -935,15 +943,6 @@ def sum_of(x):
 
 
 @nb.njit(**_FAST)
-def count_sum(count):
-    """The sum of an int32 array (the spikes of a step), as int64."""
-    s = 0
-    for j in range(count.size):
-        s += count[j]
-    return s
-
-
-@nb.njit(**_FAST)
 def flip_all(st):
     """The alternating reset's clock tick: every memristor's orientation flips."""
     for j in range(st.polarity.size):
@@ -961,6 +960,46 @@ def euler_step(st, current, cst, flip):
         e = euler_block(st, current, cst, lo, min(n, lo + _BLOCK), flip)
         acc[b, 0], acc[b, 1], acc[b, 2], acc[b, 3] = e[0], e[1], e[2], e[3]
     return acc[:, 0].sum(), acc[:, 1].sum(), acc[:, 2].sum(), acc[:, 3].min()
+
+
+# MLIFPopulation.step's integrators, by code (hwsim.neuron: METHOD_CODES)
+SERIES, INCREMENTAL, EXACT, EULER = 0, 1, 2, 3
+
+
+@nb.njit(**_FAST)
+def population_step(st, current, cst, flip, method, spiked):
+    """One step of a whole population, as MLIFPopulation.step makes it, in one compiled call:
+    the test that the current is finite (before any state changes), the integrator's step
+    (one thread up to SERIAL_MAX_CELLS cells, blocks in parallel above), the spikes counted
+    and ``spiked`` set to the cells that fired.
+
+    Returns (finite, source J, memristor J, reset J, smallest M of an Euler step (inf
+    otherwise), spikes); where ``finite`` is False nothing else was done. One call instead
+    of three (sum, step, count) and a compiled comparison instead of numpy's: measured 16
+    us of Python around a 30x30x36 step before, of 64 us in all.
+    """
+    if not math.isfinite(sum_of(current)):
+        return False, 0.0, 0.0, 0.0, math.inf, 0
+    n = st.v.size
+    m_min = math.inf
+    serial = n <= SERIAL_MAX_CELLS
+    if method == EULER:
+        e4 = euler_block(st, current, cst, 0, n, flip) if serial else euler_step(st, current, cst, flip)
+        e0, e1, e2, m_min = e4[0], e4[1], e4[2], e4[3]
+    else:
+        if method == SERIES:
+            e = series_block(st, current, cst, 0, n, flip) if serial else series_step(st, current, cst, flip)
+        elif method == INCREMENTAL:
+            e = incremental_block(st, current, cst, 0, n, flip) if serial else incremental_step(st, current, cst, flip)
+        else:
+            e = exact_block(st, current, cst, 0, n, flip) if serial else exact_step(st, current, cst, flip)
+        e0, e1, e2 = e[0], e[1], e[2]
+    spikes = 0
+    for j in range(n):
+        c = st.count[j]
+        spikes += c
+        spiked[j] = c > 0
+    return True, e0, e1, e2, m_min, spikes
 
 
 # ---------------------------------------------------------------------------------------

@@ -75,6 +75,7 @@ __all__ = ["MLIFPopulation", "NeuronTrace", "StepEnergy", "simulate_neuron", "ME
            "euler_stable_m_ohm"]
 
 METHODS = ("series", "incremental", "exact", "euler")
+METHOD_CODES = {"series": 0, "incremental": 1, "exact": 2, "euler": 3}   # hwsim.kernels.SERIES ...
 BACKENDS = ("numpy", "numba")
 
 
@@ -519,14 +520,19 @@ class MLIFPopulation:
                 f"(M = {m_min_ohm:.4g} ohm, C = {n.c_f:g} F; stable for M >= {limit:.4g} ohm): "
                 f"use method 'incremental' or 'exact'")
 
-    def _current(self, current_a: ArrayLike) -> NDArray[np.float64]:
+    def _shaped(self, current_a: ArrayLike) -> NDArray[np.float64]:
+        """``current_a`` as a flat contiguous float64 array of the population's size (not
+        tested for finiteness: :meth:`_current` does, and the compiled step)."""
         i = np.asarray(current_a, dtype=np.float64)
         if i.shape != self.shape:
             try:
                 i = np.broadcast_to(i, self.shape)
             except ValueError:
                 raise StimulusError(f"current of shape {i.shape} does not match population shape {self.shape}") from None
-        i = np.ascontiguousarray(i).ravel()
+        return np.ascontiguousarray(i).ravel()
+
+    def _current(self, current_a: ArrayLike) -> NDArray[np.float64]:
+        i = self._shaped(current_a)
         # one reduction instead of an elementwise test: any NaN or inf makes the sum non-finite
         # (compiled: a quarter of np.add.reduce's time on a pose-cell network)
         from .kernels import sum_of
@@ -541,38 +547,39 @@ class MLIFPopulation:
         Returns the boolean array of cells that spiked in the step. ``spike_log``, if a
         list, receives ``(flat_index, offset_s)`` for every spike (numpy backend only).
         """
-        i = self._current(current_a)
         if spike_log is not None and self.backend != "numpy":
             raise ParameterError("spike_log needs backend='numpy'")
         st = self._state
         flip = self.clock_flips()
         if self.backend == "numpy":
+            i = self._current(current_a)
             if flip:
                 np.negative(st.polarity, out=st.polarity)
             e = _NUMPY_KERNELS[self.method](st, i, self.neuron, self.memristor, spike_log=spike_log)
             spikes = int(st.count.sum())
+            spiked = self.spike_count > 0
+            if self.method == "euler":
+                self.check_euler_stable(e[3])
+                e = e[:3]
         else:
-            from . import kernels
+            from .kernels import population_step
 
-            if self.size <= kernels.SERIAL_MAX_CELLS:
-                kern = {"exact": kernels.exact_block, "incremental": kernels.incremental_block,
-                        "euler": kernels.euler_block, "series": kernels.series_block}[self.method]
-                e = kern(st, i, self.constants, 0, self.size, flip)
-            else:
-                kern = {"exact": kernels.exact_step, "incremental": kernels.incremental_step,
-                        "euler": kernels.euler_step, "series": kernels.series_step}[self.method]
-                e = kern(st, i, self.constants, flip)
-            spikes = kernels.count_sum(st.count)  # compiled: np.sum of int32 takes 4 times longer
-        if self.method == "euler":
-            self.check_euler_stable(e[3])
-            e = e[:3]
+            spiked = np.empty(self.shape, dtype=np.bool_)
+            # the finiteness test, the step and the count in one compiled call (kernels.population_step)
+            finite, e0, e1, e2, m_min, spikes = population_step(st, self._shaped(current_a), self.constants, flip,
+                                                                METHOD_CODES[self.method], spiked.reshape(-1))
+            if not finite:
+                raise StimulusError("current contains non-finite values")
+            if self.method == "euler":
+                self.check_euler_stable(m_min)
+            e = (e0, e1, e2)
         self.energy = StepEnergy(*e)
         self.energy_total = self.energy_total + self.energy
         self.t_s += self.neuron.dt_s
         self.steps += 1
         self.clock_ticks += int(flip)
         self.spike_total += int(spikes)
-        return self.spike_count > 0
+        return spiked
 
 
 def _check_stimulus(current_a: ArrayLike, dt_s: float) -> NDArray[np.float64]:

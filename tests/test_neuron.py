@@ -337,3 +337,25 @@ def test_bad_population_arguments():
         pop.step(np.ones(3))
     with pytest.raises(StimulusError, match="non-finite"):
         pop.step(np.array([[1.0, np.inf], [0, 0]]))
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+@pytest.mark.parametrize("n_cells", [100, 20_000])  # one thread; blocks in parallel (hwsim.kernels.SERIAL_MAX_CELLS)
+def test_a_non_finite_current_is_refused_before_the_step(backend, n_cells):
+    """The compiled step (hwsim.kernels.population_step) tests the current before it steps:
+    a NaN in the last cell leaves every state array, the clock and the counters as they were."""
+    pop = MLIFPopulation(n_cells, backend=backend)
+    drive = np.full(n_cells, 2e-6)
+    for _ in range(30):
+        pop.step(drive)
+    before = [a.copy() for a in pop.state()]
+    spikes = pop.spike_total
+    bad = drive.copy()
+    bad[-1] = np.nan
+    with pytest.raises(StimulusError, match="non-finite"):
+        pop.step(bad)
+    for a, b in zip(pop.state(), before):
+        assert np.array_equal(a, b, equal_nan=True)
+    assert (pop.steps, pop.spike_total) == (30, spikes)
+    assert pop.step(drive).shape == (n_cells,)   # and it steps on
+    assert pop.steps == 31
