@@ -75,6 +75,13 @@ class ExperienceMapParams:
         one cell).
     correction_rate : alpha of eq. (31).
     relaxation_loops : relaxation iterations run after each update (eq. 31).
+    relaxation_max_link_updates : the most link updates (iterations x links) relaxation
+        makes in a frame, on average (:meth:`ExperienceMap.relax_bounded`): a map of more
+        links than this / relaxation_loops runs fewer iterations a frame, one of more links
+        than this one iteration every ceil(links / this) frames, so that relaxation's work
+        per frame does not grow with the map (docs/design.md#cost-of-a-frame). 100,000 is 20
+        iterations over 5,000 links, about 2 ms of CPU; every flight of the evaluation stays
+        under it (the 60-minute laps end with about 2,000 links), so it changes none of them.
     normalise_by_links : divide each experience's correction by its number of links
         (N_j + N_t). The simultaneous (vectorised) form of eq. (31) is gradient descent with
         step alpha, which oscillates for alpha * 2 * (links of an experience) >= 2; divided
@@ -112,6 +119,7 @@ class ExperienceMapParams:
     s_max: float = 1.0
     correction_rate: float = 0.5
     relaxation_loops: int = 20
+    relaxation_max_link_updates: int = 100_000
     normalise_by_links: bool = True
     anchor_first_experience: bool = True
     max_match_distance_m: float = 2.0
@@ -144,6 +152,10 @@ class ExperienceMapParams:
             raise ParameterError(f"{name}.relaxation_loops: must be an integer in [0, {MAX_RELAXATION_LOOPS}], "
                                  f"got {loops!r}")
         object.__setattr__(self, "relaxation_loops", int(loops))
+        budget = self.relaxation_max_link_updates
+        if budget != int(budget) or not budget >= 1:
+            raise ParameterError(f"{name}.relaxation_max_link_updates: must be an integer >= 1, got {budget!r}")
+        object.__setattr__(self, "relaxation_max_link_updates", int(budget))
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], source: str = "") -> "ExperienceMapParams":
@@ -334,6 +346,8 @@ class ExperienceMap:
         self._to = np.empty(64, dtype=np.intp)
         self._dxyz = np.empty((64, 3))
         self._dyaw = np.empty(64)
+        self._relax_wait = 0                        # frames since the last iteration (relax_bounded)
+        self.last_link_updates = 0                  # link updates of the last frame's relaxation
         self._linked: set[tuple[int, int]] = set()
         self._current = -1
         self._acc_xyz = np.zeros(3)      # odometry since the current experience, in its frame
@@ -558,7 +572,7 @@ class ExperienceMap:
             self._current = best
         if closure or (self.loop_closures and p.relaxation_loops):
             # without a cycle every link is satisfied by construction: nothing to relax
-            self.relax(p.relaxation_loops)
+            self.relax_bounded(p.relaxation_loops)
         return ExpUpdate(self._current, created, closure, best_score)
 
     def correct_heading(self, offset_rad: float, gain: float) -> None:
@@ -588,6 +602,27 @@ class ExperienceMap:
             return np.arange(n)
         d = np.linalg.norm(self._xyz[:n] - here[None, :], axis=1)
         return np.flatnonzero(d <= self.params.max_match_distance_m)
+
+    def relax_bounded(self, loops: int) -> None:
+        """A frame's relaxation at a bounded rate, ``relaxation_max_link_updates`` link
+        updates a frame on average: ``loops`` iterations over every link (:meth:`relax`)
+        where that is within the bound, as many whole iterations as fit where one is, and
+        one iteration every ceil(links / bound) frames where not even one fits. Always whole
+        iterations of eq. (31), so the map relaxes towards the same fixed point, more slowly
+        in frames when it is large; ``last_link_updates`` is the frame's work."""
+        m, budget = self._m, self.params.relaxation_max_link_updates
+        self.last_link_updates = 0
+        if m == 0 or loops <= 0:
+            return
+        if m <= budget:
+            k = min(loops, budget // m)
+        else:
+            self._relax_wait += 1
+            if self._relax_wait < -(-m // budget):
+                return
+            self._relax_wait, k = 0, 1
+        self.relax(k)
+        self.last_link_updates = k * m
 
     def relax(self, loops: int, reference: bool = False) -> None:
         """Run ``loops`` simultaneous iterations of eq. (31) over every link, both ends.

@@ -230,7 +230,8 @@ def test_deterministic_and_csv(tmp_path):
 
 @pytest.mark.parametrize("key, value", [("s_max", 0.0), ("correction_rate", 1.5), ("relaxation_loops", -1),
                                         ("relaxation_loops", 2.5), ("mu_p", -1.0), ("mu_v", float("nan")),
-                                        ("normalise_by_links", 1)])
+                                        ("normalise_by_links", 1), ("relaxation_max_link_updates", 0),
+                                        ("relaxation_max_link_updates", 2.5)])
 def test_bad_parameters_name_the_key(key, value):
     with pytest.raises(ParameterError, match=key):
         params_from_mapping(ExperienceMapParams, {key: value}, "cfg.toml [experience_map]")
@@ -738,3 +739,53 @@ def test_bad_view_sets_are_one_line_input_errors(kwargs):
     with pytest.raises(MemslamError) as info:
         em.match([0, 0, 0, 0], **kwargs)
     assert "\n" not in str(info.value) and "experience map" in str(info.value)
+
+
+def test_relaxation_runs_at_a_bounded_rate():
+    """relaxation_max_link_updates (issue 12: relaxation at a bounded rate). Under the bound
+    a frame runs relaxation_loops iterations over every link, exactly as an unbounded map
+    (the same outcomes and map, bit for bit, on laps whose closures relax the map every
+    frame). Below one iteration, a frame makes either no link update or one iteration over
+    every link, every ceil(links / bound) frames, so the updates per frame average at most the
+    bound; and because these are whole iterations of eq. (31), the bounded map after 2k
+    frames is, bit for bit, the unbounded map after k iterations (every 2 frames one
+    iteration): the same relaxation, spread over more frames, towards the same fixed point."""
+    import copy
+
+    under = ExperienceMap(GRID, ExperienceMapParams(), heading_axis=3)
+    unbounded = ExperienceMap(GRID, ExperienceMapParams(relaxation_max_link_updates=10**12), heading_axis=3)
+    work = []
+    for a, b in zip(_laps(under), _laps(unbounded)):
+        assert a == b
+        work.append((under.last_link_updates, under._m, under.loop_closures))
+    assert np.array_equal(under.positions_xyz_m, unbounded.positions_xyz_m)
+    work = np.array(work)
+    relaxed = work[:, 2] > 0
+    assert np.array_equal(work[relaxed, 0], 20 * work[relaxed, 1])   # every link, 20 times, every frame
+
+    budget = 10
+    bounded = ExperienceMap(GRID, ExperienceMapParams(relaxation_max_link_updates=budget), heading_axis=3)
+    updates, links = [], []
+    for _ in _laps(bounded):
+        updates.append(bounded.last_link_updates)
+        links.append(bounded._m)
+    updates, links = np.array(updates), np.array(links)
+    assert links[-1] > 5 * budget and bounded.loop_closures >= 5
+    assert set(np.unique(updates[links > budget])) <= {0} | set(links[links > budget].tolist())
+    assert np.count_nonzero(updates[links > budget]) > 10         # it did relax, at its rate
+    assert updates.sum() <= budget * updates.size                 # on average within the bound
+    assert updates.max() <= links.max()                           # a frame: at most one iteration
+
+    # the same iterations: from one map, 2k bounded frames (links <= 2 x bound) against k iterations
+    fixed = ExperienceMap(GRID, ExperienceMapParams(relaxation_loops=0), heading_axis=3)
+    for _ in _laps(fixed, n_laps=2):
+        pass
+    m, before = fixed._m, fixed.positions_xyz_m
+    slow = copy.deepcopy(fixed)
+    slow.params = ExperienceMapParams(relaxation_max_link_updates=(m + 1) // 2)   # every 2nd frame
+    for _ in range(2 * 300):
+        slow.relax_bounded(20)
+    fixed.relax(300)
+    assert np.max(np.abs(fixed.positions_xyz_m - before)) > 0.1   # the iterations moved the map
+    assert np.array_equal(slow.positions_xyz_m, fixed.positions_xyz_m)
+    assert np.array_equal(slow.yaw_rad, fixed.yaw_rad)
