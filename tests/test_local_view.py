@@ -486,3 +486,35 @@ def test_a_template_learnt_here_measures_the_heading_where_no_other_does(ground)
     assert again.heading_measured and again.heading_offset_rad == again.match_offsets_rad[0]
     assert abs(again.heading_offset_rad) <= BEARING_BIN / 2
     assert list(views[False].matches) == [0] and not views[False].heading_measured
+
+
+def test_view_match_work_does_not_grow_over_one_area(ground):
+    """Issue 12 for the view match: the templates compared per frame follow the ground seen,
+    not the time spent over it. Six passes over the same 30 places (1 cm and 0.3 degrees of
+    noise each pass): the templates are learnt in the first pass and then stop growing, and
+    the last pass compares per frame at most what the second did. Ablation: over new ground
+    (the same number of frames, a new place each) templates and work keep growing. (With
+    3 cm of noise a patch is sampled at new pixels often enough to pass the threshold:
+    30, 36, 41, ... 56 templates over ten passes, measured; new ground at the patch's
+    resolution, learnt ever more slowly as the passes cover it.)"""
+    _, view = ground
+    rng = np.random.default_rng(5)
+    places = [(0.55 * k % 6.0, 0.9 * (k // 11), 0.2 * k) for k in range(30)]
+    lv = LocalView(LocalViewParams(), DOWN_CAMERA)
+    templates, work = [], []
+    for _ in range(6):
+        for x, y, yaw in places:
+            x, y, yaw = x + rng.normal(0.0, 0.01), y + rng.normal(0.0, 0.01), yaw + rng.normal(0.0, 0.006)
+            lv.observe_down(view(x, y, yaw), yaw, 4.0)
+            work.append(lv.last_scored)
+        templates.append(lv.n_templates)
+    work = np.array(work).reshape(6, len(places))
+    assert templates[0] > 5 and templates[-1] == templates[0]      # learnt in the first pass only
+    assert work[-1].max() <= work[1].max() and work[-1].sum() <= work[1].sum()
+    new = LocalView(LocalViewParams(), DOWN_CAMERA)
+    fresh = []
+    for k in range(6 * len(places)):
+        x, y = 2.3 * k % 40.0 + 100.0, 3.1 * (k // 17)
+        new.observe_down(view(x, y, 0.0), 0.0, 4.0)
+        fresh.append(new.last_scored)
+    assert new.n_templates > 2 * templates[-1] and max(fresh) > work[-1].max()
