@@ -210,6 +210,7 @@ class ViewResult(NamedTuple):
         against the best match (a template of :meth:`LocalView.learn_last`,
         docs/design.md#views-of-this-place).
     heading_measured : the offset was measured (a familiar down view centred on the nadir).
+    heading_template_id : the template the offset was measured against (-1 if none).
     matches : every template the frame matches (difference within the threshold that makes
         a view familiar), best first; a new view: its new template only. In a repetitive
         world a place looks like others a ground period away, and the best of eq. (13) is
@@ -236,6 +237,7 @@ class ViewResult(NamedTuple):
     close_matches: int = 0
     match_differences: np.ndarray = np.zeros(0)
     match_limit: float = math.inf
+    heading_template_id: int = -1
 
     def match_view_distances(self) -> np.ndarray:
         """|V_i - V_j| of eq. (28) for an experience of each of ``matches``: the difference
@@ -504,10 +506,12 @@ class LocalView:
         # docs/design.md#views-of-this-place)
         ref = np.flatnonzero(self._reference[view.matches])
         if ref.size and math.isfinite(offsets[ref[0]]):
-            return view._replace(heading_offset_rad=float(offsets[ref[0]]), heading_measured=True)
+            return view._replace(heading_offset_rad=float(offsets[ref[0]]), heading_measured=True,
+                                 heading_template_id=int(view.matches[ref[0]]))
         if not math.isfinite(offsets[0]):
             return view
-        return view._replace(heading_offset_rad=float(offsets[0]), heading_measured=True)
+        return view._replace(heading_offset_rad=float(offsets[0]), heading_measured=True,
+                             heading_template_id=int(view.matches[0]))
 
     def learn_last(self, view: ViewResult) -> ViewResult:
         """Store the last observed frame's template as a new view cell, though it matched
@@ -530,7 +534,8 @@ class LocalView:
         act[k] = self.params.activity_peak
         return ViewResult(k, True, view.difference, 0, act.copy(), view.heading_offset_rad, view.heading_measured,
                           matches=np.array([k], dtype=np.int64), match_offsets_rad=np.full(1, math.nan), close_matches=1,
-                          match_differences=np.zeros(1), match_limit=math.inf)
+                          match_differences=np.zeros(1), match_limit=math.inf,
+                          heading_template_id=view.heading_template_id)
 
     def _heading_offset(self, k: int, diffs: np.ndarray, shifts: np.ndarray, curves: np.ndarray,
                         height_m: float) -> float:

@@ -45,6 +45,7 @@ from .local_view import LocalView, LocalViewParams, ViewResult
 from .odometry import (OdometryAhead, OdometryParams, OdometryStream, OdometryTrack, compute_odometry,
                        integrate_track)
 from .pose_cells import FrameActivity, PoseCellNetwork, PoseCellParams
+from .sensors import ImuParams
 from .world import DOWN_CAMERA, CameraParams
 
 __all__ = ["RatSlamParams", "RatSlamConfig", "RunResult", "RatSlam", "run_ratslam", "rmse_m", "simulation_config_for",
@@ -100,7 +101,20 @@ class RatSlamParams:
         flight (seeds 0 and 3, with the one-distance gate of before) it changed nothing
         (docs/design.md#repeated-laps).
     heading_gain : fraction of a familiar down view's bearing shift that corrects the
-        estimate's heading each frame (0: only loop closures correct heading).
+        estimate's heading each frame (0: only loop closures correct heading); with
+        ``heading_by_age`` the most it corrects.
+    heading_by_age : weigh each heading measurement by the Kalman gain of the heading
+        error the gyroscope has added since its template was learnt (:func:`heading_weight`,
+        docs/design.md#heading-by-age): a template of the last second measures mostly the
+        view's own noise, one of a minute ago the drift. Off (the default), every
+        measurement corrects by ``heading_gain``. Flown over the whole evaluation it closed
+        T6 seed 2's loop (0.725 m against the odometry's 0.902; off 0.933, no closure) and
+        brought T5 from 0.80 to 0.73 m mean, but cost T2 (0.455 -> 0.517 m mean; seed 0
+        0.687 against the odometry's 0.599): the young measurements it quiets do carry
+        heading there. Kept an option.
+    heading_view_sd_deg : standard deviation of a view's heading measurement (R of
+        :func:`heading_weight`): 0.17 degrees measured over 300 random places of the default
+        world at 5 m, turns of up to 1 degree, the estimate up to 5 cm off (tests).
     max_heading_offset_deg : a bearing shift beyond this is taken for a false match and not
         used (the gyroscope drifts a few degrees a minute; corrected every frame the
         estimate's error stays under 1 degree, docs/design.md#heading-from-views). 10: at
@@ -137,6 +151,8 @@ class RatSlamParams:
     inject_max_z_cells: float = 1.5
     inject_max_height_m: float = 0.5
     heading_gain: float = 0.3
+    heading_by_age: bool = False
+    heading_view_sd_deg: float = 0.17
     max_heading_offset_deg: float = 10.0
     inject_registered: bool = False
     learn_views_here: bool = True
@@ -150,6 +166,8 @@ class RatSlamParams:
         check_field(self, "learn_views_here", check_bool)
         check_field(self, "inject_min_age_templates", check_integer, minimum=0)
         check_field(self, "heading_gain", nonneg=True)
+        check_field(self, "heading_by_age", check_bool)
+        check_field(self, "heading_view_sd_deg", positive=True)
         check_field(self, "inject_max_map_m", positive=True)
         check_field(self, "inject_max_cells", positive=True, allow_inf=True)
         check_field(self, "inject_max_z_cells", positive=True)
@@ -231,6 +249,28 @@ def dataset_down_camera(dataset: Dataset) -> CameraParams | None:
     if isinstance(recorded, Mapping):
         return params_from_mapping(CameraParams, {**asdict(DOWN_CAMERA), **recorded}, "dataset [down_camera]")
     return DOWN_CAMERA
+
+
+def heading_weight(age_s: float, t_s: float, view_sd_deg: float) -> float:
+    """The weight of a familiar view's heading measurement against a template learnt
+    ``age_s`` ago, ``t_s`` into the flight: the Kalman gain P / (P + R) of the heading error
+    the gyroscope has added since the template (docs/design.md#heading-by-age).
+
+    P = q_w a + q_d t a^2: the gyroscope's white noise integrated over the age a (q_w =
+    sigma_z^2 / rate, rad^2/s) and its drift (Hector's Gauss-Markov rate drift, started at
+    0 at launch: variance 2 f sigma_d^2 t / rate after t, turning the heading by the drift
+    times a), with the default sensor model's z gyroscope (slam.sensors.ImuParams); R the
+    variance of a view's heading measurement, ``view_sd_deg`` (measured: 0.17 degrees, tests).
+    An age that is not finite (a template without a link time) weighs 1."""
+    if not math.isfinite(age_s):
+        return 1.0
+    imu = ImuParams()
+    q_w = imu.gyro_noise_rad_s[2] ** 2 / imu.rate_hz
+    q_d = 2.0 * imu.gyro_drift_frequency_hz * imu.gyro_drift_rad_s[2] ** 2 / imu.rate_hz
+    a = max(float(age_s), 0.0)
+    p = q_w * a + q_d * max(float(t_s), 0.0) * a * a
+    r = math.radians(view_sd_deg) ** 2
+    return p / (p + r)
 
 
 def simulation_config_for(config: RatSlamConfig | None = None):
@@ -328,6 +368,7 @@ class RatSlam:
         self._link_pose: dict[int, NDArray[np.float64]] = {}   # P where each view was linked
         self._link_yaw: dict[int, float] = {}   # the estimate's heading when each was linked (rad)
         self._link_height: dict[int, float] = {}   # the estimate's height when each was linked (m)
+        self._link_time: dict[int, float] = {}     # when each was linked (s)
         self._link_experience: dict[int, int] = {}   # the experience the loop was at then
         self.split_frames = {"pose_cells_xyz": 0, "pose_cells_yaw": 0}
         self.views_injected = 0
@@ -583,6 +624,9 @@ class RatSlam:
         if upd.loop_closure:
             self.closures.append((self.frame_index, upd.experience_id))
         gain = self.config.ratslam.heading_gain
+        if offset is not None and self.config.ratslam.heading_by_age:
+            gain *= heading_weight(self.t_s - self._link_time.get(view.heading_template_id, -math.inf), self.t_s,
+                                   self.config.ratslam.heading_view_sd_deg)
         if offset is not None and not upd.loop_closure and gain > 0:
             self.em.correct_heading(offset, gain)
             self.heading_corrections += 1
@@ -596,6 +640,7 @@ class RatSlam:
             xyz, yaw = self.em.current_pose()
             self._link_yaw[view.template_id] = float(yaw)
             self._link_height[view.template_id] = float(xyz[2])
+            self._link_time[view.template_id] = self.t_s
             self._link_experience[view.template_id] = self.em.current_id
 
     def _record_drift(self) -> None:

@@ -518,3 +518,36 @@ def test_view_match_work_does_not_grow_over_one_area(ground):
         new.observe_down(view(x, y, 0.0), 0.0, 4.0)
         fresh.append(new.last_scored)
     assert new.n_templates > 2 * templates[-1] and max(fresh) > work[-1].max()
+
+
+def test_the_heading_measurement_noise_is_the_documented_one():
+    """RatSlamParams.heading_view_sd_deg (0.17 degrees, R of slam.ratslam.heading_weight):
+    a template learnt at a random place and heading at 5 m, seen again turned by up to a
+    degree with the estimate up to a few cm off (as between two frames of a flight). The
+    measured offsets' standard deviation about the true turn, over the views that measure
+    one (about 60 of 150 here: the others are new or refused), is within 35 % of the
+    documented value: the sample sd's relative standard error is 1 / sqrt(2 n), under 10 %,
+    so 35 % is 3.5 of them. Their mean is within 3 standard errors of 0 (no bias), and each
+    offset is measured against the template the view names (heading_template_id)."""
+    from slam.ratslam import RatSlamParams
+
+    world = make_world(WorldParams(), seed=0)
+    rng = np.random.default_rng(11)
+    errors = []
+    for _ in range(150):
+        x, y, yaw = rng.uniform(-20.0, 20.0), rng.uniform(-20.0, 20.0), rng.uniform(-math.pi, math.pi)
+        lv = LocalView(LocalViewParams(), DOWN_CAMERA)
+        first = lv.observe_down(render(world, DOWN_CAMERA, (x, y, 5.0), yaw), yaw, 5.0)
+        turn = math.radians(rng.uniform(-1.0, 1.0))
+        dx, dy = rng.normal(0.0, 0.05, 2)
+        v = lv.observe_down(render(world, DOWN_CAMERA, (x + dx, y + dy, 5.0), yaw + turn), yaw, 5.0)
+        if v.is_new or not v.heading_measured:
+            assert v.heading_template_id == -1 or not v.is_new
+            continue
+        assert v.heading_template_id == first.template_id
+        errors.append(math.degrees(v.heading_offset_rad + turn))
+    e = np.array(errors)
+    sd = RatSlamParams().heading_view_sd_deg
+    assert e.size >= 40
+    assert abs(e.std(ddof=1) / sd - 1.0) < 0.35
+    assert abs(e.mean()) < 3.0 * e.std(ddof=1) / math.sqrt(e.size)

@@ -883,3 +883,45 @@ def test_views_pull_a_slipped_z_back(tmp_path_factory):
           f"injections {runs[1.5][0].metrics['views_injected']} / {runs[0.5][0].metrics['views_injected']}")
     assert abs(end[1.5]) < 0.5
     assert abs(end[0.5] - 1.0) < 0.5
+
+
+def test_heading_weight_is_the_gain_of_the_gyro_error_since_the_template():
+    """slam.ratslam.heading_weight: P / (P + R) with P = q_w a + q_d t a^2 from the default
+    z gyroscope (white noise 0.015 rad/s at 100 Hz, Hector's drift 0.1 rad/s at 1/3600 Hz)
+    and R = (0.17 degrees)^2: by hand at one point; 0 at age 0, rising with the age and with
+    the time flown (the drift grows from launch), 1 where the age is unknown."""
+    from slam.ratslam import heading_weight
+
+    q_w = 0.015**2 / 100.0
+    q_d = 2.0 / 3600.0 * 0.1**2 / 100.0
+    p = q_w * 2.0 + q_d * 50.0 * 4.0
+    assert heading_weight(2.0, 50.0, 0.17) == pytest.approx(p / (p + math.radians(0.17) ** 2), rel=1e-12)
+    assert heading_weight(0.0, 50.0, 0.17) == 0.0
+    ages = [0.1, 0.5, 1.0, 3.0, 10.0, 100.0]
+    w = [heading_weight(a, 50.0, 0.17) for a in ages]
+    assert all(x < y for x, y in zip(w, w[1:])) and w[0] < 0.05 and w[-1] > 0.999
+    assert heading_weight(1.0, 10.0, 0.17) < heading_weight(1.0, 600.0, 0.17)
+    assert heading_weight(1.0, 50.0, 0.1) > heading_weight(1.0, 50.0, 0.3)    # a sharper view weighs more
+    assert heading_weight(math.inf, 50.0, 0.17) == 1.0
+
+
+@pytest.mark.parametrize("by_age, age_s", [(True, 0.2), (True, 60.0), (False, 0.2)])
+def test_a_young_template_corrects_the_heading_less(short_dataset, by_age, age_s):
+    """heading_by_age (docs/design.md#heading-by-age): a familiar view measures the heading
+    against its template; learnt ``age_s`` ago, the map turns by -heading_gain x weight x
+    offset, weight = heading_weight(age, t): 0.2 s a few per cent, a minute nearly all. The
+    ablation: off, the full -heading_gain x offset whatever the age."""
+    from slam.ratslam import heading_weight
+
+    slam, key = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0, heading_by_age=by_age))
+    slam.t_s = 70.0
+    slam._link_time[key] = slam.t_s - age_s
+    view = slam._last_view._replace(heading_offset_rad=0.05, heading_measured=True, heading_template_id=key)
+    yaw0 = float(slam.em.current_pose()[1])
+    slam.map(view, None)
+    turned = float(slam.em.current_pose()[1]) - yaw0
+    gain = slam.config.ratslam.heading_gain
+    w = heading_weight(age_s, slam.t_s, slam.config.ratslam.heading_view_sd_deg) if by_age else 1.0
+    assert turned == pytest.approx(-gain * w * 0.05, rel=1e-9, abs=1e-15)
+    if by_age:
+        assert (w < 0.1) if age_s < 1 else (w > 0.95)
