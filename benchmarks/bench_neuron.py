@@ -49,6 +49,7 @@ import numba
 import numpy as np
 
 from hwsim import MemristorParams, MLIFPopulation, NeuronParams
+from hwsim.neuron import METHOD_CODES
 from hwsim.io import atomic_write_text
 from hwsim import kernels
 from hwsim.kernels import INCREMENTAL_D_MAX
@@ -101,28 +102,12 @@ def time_population(pop, current, steps, threads=None) -> float:
 
 
 @numba.njit(nogil=True)
-def _steps_compiled(st, current, cst, steps, method):
-    """``steps`` steps of the kernels ``MLIFPopulation.step`` calls, in one compiled call
-    (no Python between steps, as in Brian2's loop; the paper's reset, no clock)."""
-    n = st.v.size
+def _steps_compiled(st, current, cst, steps, method, spiked):
+    """``steps`` calls of the kernel ``MLIFPopulation.step`` makes
+    (:func:`hwsim.kernels.population_step`), in one compiled call (no Python between steps,
+    as in Brian2's loop; the paper's reset, no clock)."""
     for _ in range(steps):
-        if n <= kernels.SERIAL_MAX_CELLS:  # as MLIFPopulation.step chooses
-            if method == 0:
-                kernels.series_block(st, current, cst, 0, n, False)
-            elif method == 1:
-                kernels.incremental_block(st, current, cst, 0, n, False)
-            elif method == 2:
-                kernels.exact_block(st, current, cst, 0, n, False)
-            else:
-                kernels.euler_block(st, current, cst, 0, n, False)
-        elif method == 0:
-            kernels.series_step(st, current, cst, False)
-        elif method == 1:
-            kernels.incremental_step(st, current, cst, False)
-        elif method == 2:
-            kernels.exact_step(st, current, cst, False)
-        else:
-            kernels.euler_step(st, current, cst, False)
+        kernels.population_step(st, current, cst, False, method, spiked)
 
 
 def time_compiled(pop, current, steps, threads) -> float:
@@ -131,7 +116,7 @@ def time_compiled(pop, current, steps, threads) -> float:
     numba.set_num_threads(threads)
     st, i = pop.state(), pop._current(current)
     t0 = time.perf_counter()
-    _steps_compiled(st, i, pop.constants, steps, METHODS.index(pop.method))
+    _steps_compiled(st, i, pop.constants, steps, METHOD_CODES[pop.method], np.empty(pop.size, dtype=np.bool_))
     rate = pop.size * steps / (time.perf_counter() - t0)
     pop.record_steps(steps, pop.energy, pop.energy_total)  # keep the population's clock right
     return rate

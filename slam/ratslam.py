@@ -251,6 +251,16 @@ def dataset_down_camera(dataset: Dataset) -> CameraParams | None:
     return DOWN_CAMERA
 
 
+def _gyro_heading_q(imu: ImuParams) -> tuple[float, float]:
+    """(q_w, q_d) of :func:`heading_weight` for the z gyroscope of ``imu``."""
+    return (imu.gyro_noise_rad_s[2] ** 2 / imu.rate_hz,
+            2.0 * imu.gyro_drift_frequency_hz * imu.gyro_drift_rad_s[2] ** 2 / imu.rate_hz)
+
+
+# once, not per frame: ImuParams validates every field when it is made
+_GYRO_HEADING_Q = _gyro_heading_q(ImuParams())
+
+
 def heading_weight(age_s: float, t_s: float, view_sd_deg: float) -> float:
     """The weight of a familiar view's heading measurement against a template learnt
     ``age_s`` ago, ``t_s`` into the flight: the Kalman gain P / (P + R) of the heading error
@@ -264,9 +274,7 @@ def heading_weight(age_s: float, t_s: float, view_sd_deg: float) -> float:
     An age that is not finite (a template without a link time) weighs 1."""
     if not math.isfinite(age_s):
         return 1.0
-    imu = ImuParams()
-    q_w = imu.gyro_noise_rad_s[2] ** 2 / imu.rate_hz
-    q_d = 2.0 * imu.gyro_drift_frequency_hz * imu.gyro_drift_rad_s[2] ** 2 / imu.rate_hz
+    q_w, q_d = _GYRO_HEADING_Q
     a = max(float(age_s), 0.0)
     p = q_w * a + q_d * max(float(t_s), 0.0) * a * a
     r = math.radians(view_sd_deg) ** 2
@@ -452,12 +460,15 @@ class RatSlam:
         self.views_injected += 1
         return self._inject_links(k, float(view.activity[view.template_id]), offset, mid_turn_rad, rates)
 
-    def _linked_matches(self, view: ViewResult, min_age: int) -> tuple[list[int], NDArray[np.float64]]:
+    def _linked_matches(self, view: ViewResult, min_age: int,
+                        here_xyz: NDArray[np.float64] | None = None) -> tuple[list[int], NDArray[np.float64]]:
         """Of the view's matches within the threshold, those with links, at least
         ``min_age`` templates old and learnt within ``inject_max_height_m`` of the height
         now: their positions in ``view.matches`` and the map distance (x, y) from the
-        estimate to where their links were learnt (m)."""
-        here_xyz = self.em.current_pose()[0]
+        estimate (``here_xyz``, the map's present pose by default) to where their links
+        were learnt (m)."""
+        if here_xyz is None:
+            here_xyz = self.em.current_pose()[0]
         height = float(here_xyz[2])
         newest = self.local_view.n_templates - 1
         gate = self.config.ratslam.inject_max_height_m
@@ -571,28 +582,29 @@ class RatSlam:
 
     def see(self, frame: FrameInput) -> ViewResult:
         """Stage 3: the frame's view (eq. 13) at the estimate's heading and height."""
+        est_xyz, est_yaw = self.em.current_pose()   # the estimate's heading and height, never the truth
         if self.local_view.heading_invariant:
             if frame.down_image is None:
                 raise InputError("slam: the local view uses the down camera, but this frame has no down image")
-            est_xyz, est_yaw = self.em.current_pose()   # the estimate's heading and height, never the truth
             view = self.local_view.observe_down(frame.down_image, est_yaw, float(est_xyz[2]))
         else:
             view = self.local_view.observe(frame.image)
         # views of this place are learnt at a steady height only: a climb's frames each see
         # the ground at another scale, and a chain of templates learnt up a climb led the
         # heading astray (docs/design.md#views-of-this-place)
-        z_now = float(self.em.current_pose()[0][2])
+        z_now = float(est_xyz[2])
         level = self._z_prev is None or abs(z_now - self._z_prev) <= LEARN_MAX_CLIMB_M_S * frame.dt_s
         self._z_prev = z_now
-        if self.config.ratslam.learn_views_here and level and not view.is_new and not self._placed_here(view):
+        if (self.config.ratslam.learn_views_here and level and not view.is_new
+                and not self._placed_here(view, est_xyz)):
             view = self.local_view.learn_last(view)
             self.views_learnt_here += 1
         return view
 
-    def _placed_here(self, view: ViewResult) -> bool:
+    def _placed_here(self, view: ViewResult, here_xyz: NDArray[np.float64]) -> bool:
         """Whether a template the view matches has its links within ``inject_max_map_m`` of
-        the estimate (:meth:`_linked_matches` at any age; ``learn_views_here``)."""
-        _, dist_m = self._linked_matches(view, 0)
+        the estimate ``here_xyz`` (:meth:`_linked_matches` at any age; ``learn_views_here``)."""
+        _, dist_m = self._linked_matches(view, 0, here_xyz)
         return bool(dist_m.size and dist_m.min() <= self.config.ratslam.inject_max_map_m)
 
     def pose_cells(self) -> NDArray[np.float64]:

@@ -757,7 +757,7 @@ def test_a_view_of_another_place_is_learnt_here(short_dataset, here, moved_m, le
     slam.map(view, None)
     slam.learn(view)
     if learnt:   # its links are where the loop is now: the next frame here finds it placed
-        assert slam._placed_here(slam.see(frame)) and slam.local_view.n_templates == 2
+        assert slam._placed_here(slam.see(frame), slam.em.current_pose()[0]) and slam.local_view.n_templates == 2
 
 
 @pytest.mark.parametrize("measured", [True, False])
