@@ -41,6 +41,8 @@ from hwsim.params import check_field, params_from_mapping
 from .dataset import Dataset
 from .errors import InputError
 from .experience_map import ExperienceMap, ExperienceMapParams
+from .geometry import wrap_angle_rad
+from .gyro_bias import GyroBiasFilter, bias_noise_of
 from .local_view import LocalView, LocalViewParams, ViewResult
 from .odometry import (OdometryAhead, OdometryParams, OdometryStream, OdometryTrack, compute_odometry,
                        integrate_track)
@@ -113,8 +115,20 @@ class RatSlamParams:
         0.687 against the odometry's 0.599): the young measurements it quiets do carry
         heading there. Kept an option.
     heading_view_sd_deg : standard deviation of a view's heading measurement (R of
-        :func:`heading_weight`): 0.17 degrees measured over 300 random places of the default
-        world at 5 m, turns of up to 1 degree, the estimate up to 5 cm off (tests).
+        :func:`heading_weight` and of the bias filter): 0.17 degrees measured over 300
+        random places of the default world at 5 m, turns of up to 1 degree, the estimate up
+        to 5 cm off (tests).
+    gyro_bias_from_views : estimate the z gyroscope's bias from the familiar down views and
+        take it off the yaw rate the loop integrates (:class:`slam.gyro_bias.GyroBiasFilter`,
+        docs/design.md#gyro-bias-from-views): a view's offset less the corrections the loop
+        made since its template is the gyroscope's own error over the template's age. With
+        ``heading_by_age`` the weight's gyroscope error is the filter's (the bias's
+        remaining variance), not the drift's since launch.
+    gyro_bias_prior_sd_deg_s : the bias's standard deviation before the first view
+        (deg/s): a calibrated MEMS gyroscope's turn-on bias, not the simulator's (whose
+        drift starts at 0).
+    gyro_bias_gate_sd : a bias measurement whose innovation is beyond this many standard
+        deviations is refused (a false match).
     max_heading_offset_deg : a bearing shift beyond this is taken for a false match and not
         used (the gyroscope drifts a few degrees a minute; corrected every frame the
         estimate's error stays under 1 degree, docs/design.md#heading-from-views). 10: at
@@ -153,6 +167,9 @@ class RatSlamParams:
     heading_gain: float = 0.3
     heading_by_age: bool = False
     heading_view_sd_deg: float = 0.17
+    gyro_bias_from_views: bool = False
+    gyro_bias_prior_sd_deg_s: float = 0.2
+    gyro_bias_gate_sd: float = 3.0
     max_heading_offset_deg: float = 10.0
     inject_registered: bool = False
     learn_views_here: bool = True
@@ -168,6 +185,9 @@ class RatSlamParams:
         check_field(self, "heading_gain", nonneg=True)
         check_field(self, "heading_by_age", check_bool)
         check_field(self, "heading_view_sd_deg", positive=True)
+        check_field(self, "gyro_bias_from_views", check_bool)
+        check_field(self, "gyro_bias_prior_sd_deg_s", nonneg=True)
+        check_field(self, "gyro_bias_gate_sd", positive=True)
         check_field(self, "inject_max_map_m", positive=True)
         check_field(self, "inject_max_cells", positive=True, allow_inf=True)
         check_field(self, "inject_max_z_cells", positive=True)
@@ -251,17 +271,12 @@ def dataset_down_camera(dataset: Dataset) -> CameraParams | None:
     return DOWN_CAMERA
 
 
-def _gyro_heading_q(imu: ImuParams) -> tuple[float, float]:
-    """(q_w, q_d) of :func:`heading_weight` for the z gyroscope of ``imu``."""
-    return (imu.gyro_noise_rad_s[2] ** 2 / imu.rate_hz,
-            2.0 * imu.gyro_drift_frequency_hz * imu.gyro_drift_rad_s[2] ** 2 / imu.rate_hz)
+# (q_w, q_d) of heading_weight and the bias filter for the default z gyroscope; once, not
+# per frame: ImuParams validates every field when it is made
+_GYRO_HEADING_Q = bias_noise_of(ImuParams())
 
 
-# once, not per frame: ImuParams validates every field when it is made
-_GYRO_HEADING_Q = _gyro_heading_q(ImuParams())
-
-
-def heading_weight(age_s: float, t_s: float, view_sd_deg: float) -> float:
+def heading_weight(age_s: float, t_s: float, view_sd_deg: float, bias_var_rad2_s2: float | None = None) -> float:
     """The weight of a familiar view's heading measurement against a template learnt
     ``age_s`` ago, ``t_s`` into the flight: the Kalman gain P / (P + R) of the heading error
     the gyroscope has added since the template (docs/design.md#heading-by-age).
@@ -271,12 +286,17 @@ def heading_weight(age_s: float, t_s: float, view_sd_deg: float) -> float:
     0 at launch: variance 2 f sigma_d^2 t / rate after t, turning the heading by the drift
     times a), with the default sensor model's z gyroscope (slam.sensors.ImuParams); R the
     variance of a view's heading measurement, ``view_sd_deg`` (measured: 0.17 degrees, tests).
-    An age that is not finite (a template without a link time) weighs 1."""
+    An age that is not finite (a template without a link time) weighs 1. With
+    ``bias_var_rad2_s2`` (the bias filter's variance, ``gyro_bias_from_views``) the drift's
+    term is the bias left after the filter, P = q_w a + (var_b + q_d a / 3) a^2."""
     if not math.isfinite(age_s):
         return 1.0
     q_w, q_d = _GYRO_HEADING_Q
     a = max(float(age_s), 0.0)
-    p = q_w * a + q_d * max(float(t_s), 0.0) * a * a
+    if bias_var_rad2_s2 is None:
+        p = q_w * a + q_d * max(float(t_s), 0.0) * a * a
+    else:
+        p = q_w * a + (float(bias_var_rad2_s2) + q_d * a / 3.0) * a * a
     r = math.radians(view_sd_deg) ** 2
     return p / (p + r)
 
@@ -383,6 +403,15 @@ class RatSlam:
         self.views_learnt_here = 0   # familiar views learnt as templates of this place (learn_views_here)
         self._z_prev: float | None = None   # the estimate's height at the last frame's view
         self.heading_corrections = 0
+        # gyro_bias_from_views: the raw gyroscope's yaw since launch, the estimate's heading
+        # less it at this frame's view (c of slam.gyro_bias) and at each template's
+        r = cfg.ratslam
+        self.gyro_bias = (GyroBiasFilter(*_GYRO_HEADING_Q, math.radians(r.heading_view_sd_deg) ** 2,
+                                         math.radians(r.gyro_bias_prior_sd_deg_s), r.gyro_bias_gate_sd)
+                          if r.gyro_bias_from_views else None)
+        self._gyro_yaw = 0.0
+        self._c_see = 0.0
+        self._link_c: dict[int, float] = {}
         self.t_s = 0.0
         self.frame_index = 0
         self.experience_frame = {0: 0}   # experience id -> the frame that made it
@@ -402,6 +431,7 @@ class RatSlam:
         """One camera frame; returns ((x, y, z), yaw) of the estimate at this frame's time."""
         clock = _Clock(timing)
         if frame.dt_s > 0:
+            frame = self._unbiased(frame)
             self.integrate(frame)
             clock.tick("odometry")
             pending = self.path_integrate(frame)
@@ -423,6 +453,15 @@ class RatSlam:
         self._record_drift()
         self.frame_index += 1
         return self.em.current_pose()
+
+    def _unbiased(self, frame: FrameInput) -> FrameInput:
+        """The frame with the bias filter's estimate taken off its yaw change
+        (``gyro_bias_from_views``; the frame as it is otherwise), the raw yaw counted."""
+        self._gyro_yaw += float(frame.delta_yaw_rad)
+        if self.gyro_bias is None:
+            return frame
+        self.gyro_bias.predict(frame.dt_s)
+        return frame._replace(delta_yaw_rad=float(frame.delta_yaw_rad) - self.gyro_bias.bias_rad_s * frame.dt_s)
 
     def integrate(self, frame: FrameInput) -> None:
         """Stage 1: the odometry of the interval moves the estimate (eqs. 29-30)."""
@@ -583,6 +622,7 @@ class RatSlam:
     def see(self, frame: FrameInput) -> ViewResult:
         """Stage 3: the frame's view (eq. 13) at the estimate's heading and height."""
         est_xyz, est_yaw = self.em.current_pose()   # the estimate's heading and height, never the truth
+        self._c_see = float(wrap_angle_rad(est_yaw - self.start_yaw_rad - self._gyro_yaw))
         if self.local_view.heading_invariant:
             if frame.down_image is None:
                 raise InputError("slam: the local view uses the down camera, but this frame has no down image")
@@ -636,9 +676,14 @@ class RatSlam:
         if upd.loop_closure:
             self.closures.append((self.frame_index, upd.experience_id))
         gain = self.config.ratslam.heading_gain
+        age = self.t_s - self._link_time.get(view.heading_template_id, -math.inf)
+        if offset is not None and self.gyro_bias is not None and view.heading_template_id in self._link_c:
+            # the view's offset less the loop's own turns since the template: the gyroscope's error
+            turned = float(wrap_angle_rad(self._c_see - self._link_c[view.heading_template_id]))
+            self.gyro_bias.update(offset - turned, age)
         if offset is not None and self.config.ratslam.heading_by_age:
-            gain *= heading_weight(self.t_s - self._link_time.get(view.heading_template_id, -math.inf), self.t_s,
-                                   self.config.ratslam.heading_view_sd_deg)
+            var_b = self.gyro_bias.var_rad2_s2 if self.gyro_bias is not None else None
+            gain *= heading_weight(age, self.t_s, self.config.ratslam.heading_view_sd_deg, var_b)
         if offset is not None and not upd.loop_closure and gain > 0:
             self.em.correct_heading(offset, gain)
             self.heading_corrections += 1
@@ -653,6 +698,7 @@ class RatSlam:
             self._link_yaw[view.template_id] = float(yaw)
             self._link_height[view.template_id] = float(xyz[2])
             self._link_time[view.template_id] = self.t_s
+            self._link_c[view.template_id] = self._c_see
             self._link_experience[view.template_id] = self.em.current_id
 
     def _record_drift(self) -> None:
@@ -890,6 +936,10 @@ def run_ratslam(dataset, config: RatSlamConfig | None = None, progress: bool = F
     work["frame_wall_s"] = frame_wall
     if rtl:
         metrics["rtl_event_counters"] = rtl
+    if slam.gyro_bias is not None:
+        b = slam.gyro_bias
+        metrics["gyro_bias"] = {"estimate_rad_s": b.bias_rad_s, "sd_rad_s": math.sqrt(b.var_rad2_s2),
+                                "updates": b.updates, "refused": b.refused}
     metrics.update(closure_check(slam.closures, slam.experience_frame, gt_xyz))
     metrics["experiences_at_minute"] = experiences_at_minute(slam.experience_frame, t)
     metrics["packet_rate_minutes"] = packet_rate_minutes(slam.drift)
