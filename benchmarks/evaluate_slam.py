@@ -3,6 +3,7 @@ over several seeds, as one table (not a test; ``make evaluate``).
 
     .venv/bin/python benchmarks/evaluate_slam.py [--flights T1 ... laps_hover] [--seeds 0 1 2 3 4]
         [--sources visual_inertial] [--workers 2] [--out reports/slam] [--fresh]
+        [--config FILE.toml] [--noise-scale S]
 
 Each run simulates the flight (default world, Hector's noise, the down camera the local
 view uses), runs :func:`slam.ratslam.run_ratslam` with the default configuration except
@@ -13,6 +14,12 @@ OUT/<flight>-<source>-seed0/. Then, once per flight and source, the same seed-0 
 flown with both pose-cell networks silenced (``exc_current_a = 1e-15``, ``bias_a = 0``):
 what the circuits contribute (the run ends with the one-line error that names the
 network).
+
+``--config`` flies another configuration: Rat-SLAM tables as in ``slam run --config``, and
+``[simulation.TABLE]`` overrides of the simulated flight (``[simulation.imu]`` ...) as in
+``slam stats --config``; ``--noise-scale`` multiplies every noise and drift of the IMU and
+the GPS (slam.runs.scale_sensor_noise). The runs kept in OUT/runs do not record them: give
+each configuration an OUT of its own.
 
 Writes OUT/evaluation.csv (a row per run), OUT/evaluation.md (the table: per flight and
 source, SLAM and odometry RMSE as mean and worst over the seeds, closures, false
@@ -60,20 +67,35 @@ def run_key(flight: str, source: str, seed: int, silenced: bool = False) -> str:
     return f"{flight}-{source}-seed{seed}" + ("-silenced" if silenced else "")
 
 
-def fly(flight: str, source: str, seed: int, silenced: bool, out: str) -> dict:
+def configs(source: str, silenced: bool, tables: dict | None = None, noise_scale: float = 1.0):
+    """The Rat-SLAM and flight configs of a run: ``tables`` (a --config file's, its
+    [simulation.*] overrides under "simulation") with the odometry ``source``, and the two
+    networks silenced if ``silenced``."""
+    from slam.ratslam import config_from_mapping
+    from slam.runs import simulation_config
+
+    mapping = {k: dict(v) for k, v in (tables or {}).items() if k != "simulation"}
+    mapping["odometry"] = {**mapping.get("odometry", {}), "source": source}
+    if silenced:
+        for name, values in SILENCED.items():
+            mapping[name] = {**mapping.get(name, {}), **values}
+    cfg = config_from_mapping(mapping)
+    sim = simulation_config({"simulation": (tables or {}).get("simulation", {}), "noise_scale": noise_scale}, cfg)
+    return cfg, sim
+
+
+def fly(flight: str, source: str, seed: int, silenced: bool, out: str, tables: dict | None = None,
+        noise_scale: float = 1.0) -> dict:
     """One run in a worker process: its kept metrics (or the error that ended it)."""
-    from slam.ratslam import NetworkSilent, config_from_mapping, run_ratslam, simulation_config_for, write_run
+    from slam.ratslam import NetworkSilent, run_ratslam, write_run
     from slam.simulation import simulate_stream
 
-    mapping: dict = {"odometry": {"source": source}}
-    if silenced:
-        mapping.update(SILENCED)
-    cfg = config_from_mapping(mapping)
+    cfg, sim = configs(source, silenced, tables, noise_scale)
     t0 = time.perf_counter()
     # streamed: each frame is rendered when the loop reads it (the same run as over the
     # dataset, tests/test_ratslam.py), so memory does not grow with the flight and a
     # silenced run, which ends at its first frame, renders one frame, not the whole flight
-    ds = simulate_stream(flight, seed=seed, config=simulation_config_for(cfg))
+    ds = simulate_stream(flight, seed=seed, config=sim)
     row = {"flight": flight, "source": source, "seed": seed, "silenced": silenced,
            "simulate_s": time.perf_counter() - t0}
     try:
@@ -128,7 +150,25 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("reports/slam"))
     ap.add_argument("--no-silenced", action="store_true", help="skip the silenced runs")
     ap.add_argument("--fresh", action="store_true", help="fly again runs already kept in OUT/runs")
+    ap.add_argument("--config", type=Path, metavar="TOML",
+                    help="Rat-SLAM tables, and [simulation.TABLE] overrides of the flight")
+    ap.add_argument("--noise-scale", type=float, default=1.0, metavar="S",
+                    help="every noise and drift of the IMU and the GPS times S (default 1)")
     args = ap.parse_args()
+    tables = None
+    try:
+        from hwsim.errors import MemslamError
+        from hwsim.params import load_toml_table
+
+        if args.config is not None:
+            tables = load_toml_table(args.config)
+        if not (math.isfinite(args.noise_scale) and args.noise_scale >= 0):
+            raise MemslamError(f"--noise-scale: must be finite and >= 0, got {args.noise_scale!r}")
+        for source in args.sources:
+            configs(source, False, tables, args.noise_scale)   # every table and key checked before a run
+    except MemslamError as exc:
+        where = f"{args.config}: " if args.config is not None and str(args.config) not in str(exc) else ""
+        sys.exit(f"evaluate_slam: {where}{exc}")
     runs_dir = args.out / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     jobs = [(f, s, k, False) for f in args.flights for s in args.sources for k in args.seeds]
@@ -148,7 +188,7 @@ def main() -> None:
     print(f"{len(rows)} runs kept, {len(todo)} to fly on {args.workers} workers", flush=True)
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=max(args.workers, 1)) as pool:
-        futures = {pool.submit(fly, *job, str(args.out)): job for job in todo}
+        futures = {pool.submit(fly, *job, str(args.out), tables, args.noise_scale): job for job in todo}
         for n, fut in enumerate(as_completed(futures), 1):
             job = futures[fut]
             row = fut.result()

@@ -56,10 +56,12 @@ class GyroBiasFilter:
     gate_sd: float = 3.0
 
     def __post_init__(self) -> None:
-        for name in ("q_w", "q_b", "r_rad2", "prior_sd_rad_s", "gate_sd"):
+        for name in ("q_w", "q_b", "r_rad2", "prior_sd_rad_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise InputError(f"GyroBiasFilter.{name}: must be finite and >= 0, got {v!r}")
+        if not self.gate_sd > 0:   # inf: no gate
+            raise InputError(f"GyroBiasFilter.gate_sd: must be > 0, got {self.gate_sd!r}")
         self.bias_rad_s = 0.0
         self.var_rad2_s2 = self.prior_sd_rad_s ** 2
         self.updates = 0

@@ -196,10 +196,10 @@ class VisualInertialOdometry:
 
 
 def _gyro_yaw(imu, t_frames: np.ndarray) -> np.ndarray:
-    """The gyroscope's z rate integrated at its full rate (rectangle rule over each sample's
-    interval), read at the frame times; 0 at the first frame."""
+    """The gyroscope's z rate integrated at its full rate (trapezoid rule between samples),
+    read at the frame times; 0 at the first frame."""
     gz = imu.gyro_rad_s[:, 2]
-    cum = np.concatenate([[0.0], np.cumsum(gz[:-1] * np.diff(imu.t_s))])
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (gz[:-1] + gz[1:]) * np.diff(imu.t_s))])
     yaw = np.interp(t_frames, imu.t_s, cum)
     return yaw - yaw[0]
 

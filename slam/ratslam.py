@@ -124,9 +124,13 @@ class RatSlamParams:
         made since its template is the gyroscope's own error over the template's age. With
         ``heading_by_age`` the weight's gyroscope error is the filter's (the bias's
         remaining variance), not the drift's since launch.
-    gyro_bias_prior_sd_deg_s : the bias's standard deviation before the first view
-        (deg/s): a calibrated MEMS gyroscope's turn-on bias, not the simulator's (whose
-        drift starts at 0).
+    gyro_bias_prior_sd_deg_s : the bias's standard deviation at launch (deg/s). 0, the
+        default gyroscope model's: Hector's drift starts at 0 and its variance grows by
+        q_b t, as the filter's does (the filter takes its noise from the same model). A
+        real IMU's turn-on bias left after calibration goes here. 0.2 deg/s, tried on the
+        default model, let the first short runs of views (a white-noise walk of 0.1-0.2
+        degrees over 2 s) set a bias of 0.13 deg/s that the flight did not have (T3 seed 0:
+        2.0 m against the odometry's 1.05; with 0: 0.14 m).
     gyro_bias_gate_sd : a bias measurement whose innovation is beyond this many standard
         deviations is refused (a false match).
     max_heading_offset_deg : a bearing shift beyond this is taken for a false match and not
@@ -167,8 +171,8 @@ class RatSlamParams:
     heading_gain: float = 0.3
     heading_by_age: bool = False
     heading_view_sd_deg: float = 0.17
-    gyro_bias_from_views: bool = False
-    gyro_bias_prior_sd_deg_s: float = 0.2
+    gyro_bias_from_views: bool = True
+    gyro_bias_prior_sd_deg_s: float = 0.0
     gyro_bias_gate_sd: float = 3.0
     max_heading_offset_deg: float = 10.0
     inject_registered: bool = False
@@ -412,6 +416,8 @@ class RatSlam:
         self._gyro_yaw = 0.0
         self._c_see = 0.0
         self._link_c: dict[int, float] = {}
+        self._bias_pending: tuple[int, float, float] | None = None   # (template, y, age) of the run going on
+        self._bias_used: dict[int, tuple[float, float]] = {}          # (y, age) last given per template
         self.t_s = 0.0
         self.frame_index = 0
         self.experience_frame = {0: 0}   # experience id -> the frame that made it
@@ -677,16 +683,43 @@ class RatSlam:
             self.closures.append((self.frame_index, upd.experience_id))
         gain = self.config.ratslam.heading_gain
         age = self.t_s - self._link_time.get(view.heading_template_id, -math.inf)
-        if offset is not None and self.gyro_bias is not None and view.heading_template_id in self._link_c:
-            # the view's offset less the loop's own turns since the template: the gyroscope's error
-            turned = float(wrap_angle_rad(self._c_see - self._link_c[view.heading_template_id]))
-            self.gyro_bias.update(offset - turned, age)
+        if self.gyro_bias is not None:
+            self._bias_measurement(view.heading_template_id if offset is not None else -1,
+                                   math.nan if offset is None else offset, age)
         if offset is not None and self.config.ratslam.heading_by_age:
             var_b = self.gyro_bias.var_rad2_s2 if self.gyro_bias is not None else None
             gain *= heading_weight(age, self.t_s, self.config.ratslam.heading_view_sd_deg, var_b)
         if offset is not None and not upd.loop_closure and gain > 0:
             self.em.correct_heading(offset, gain)
             self.heading_corrections += 1
+
+    def _bias_measurement(self, key: int, offset_rad: float, age_s: float) -> None:
+        """The frame's heading measurement against template ``key`` (-1: none) for the bias
+        filter (docs/design.md#gyro-bias-from-views): the view's offset less the loop's own
+        turns since the template is the gyroscope's error over ``age_s``, y = g_now - g_T.
+
+        Successive frames measured against one template share g_T: their white noise is one
+        random walk from T, and the last of a run of them (the oldest age) holds what the
+        run says of the bias (for a random walk with drift the end point is sufficient).
+        So a run is given to the filter once, when it ends, and a later run against a
+        template already used gives only its increment since the last one (independent of
+        what the filter has had)."""
+        pending = self._bias_pending
+        if key >= 0 and key in self._link_c:
+            y = offset_rad - float(wrap_angle_rad(self._c_see - self._link_c[key]))
+            if pending is not None and pending[0] != key:
+                self._bias_flush(*pending)
+            self._bias_pending = (key, y, age_s)
+        elif pending is not None:
+            self._bias_flush(*pending)
+            self._bias_pending = None
+
+    def _bias_flush(self, key: int, y_rad: float, age_s: float) -> None:
+        """One run of measurements against template ``key``, ending at (y, age), to the filter."""
+        y0, a0 = self._bias_used.get(key, (0.0, 0.0))
+        if age_s > a0:
+            self.gyro_bias.update(y_rad - y0, age_s - a0)
+            self._bias_used[key] = (y_rad, age_s)
 
     def learn(self, view: ViewResult) -> None:
         """Stage 5: a new view is linked to the packets of both networks (eq. 26)."""

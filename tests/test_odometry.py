@@ -180,23 +180,25 @@ def _imu(t, accel_body, gyro_z):
     return ImuSamples(t, np.asarray(accel_body, float), gyro)
 
 
-def test_gyro_yaw_is_the_rectangle_rule_at_the_imu_rate():
-    # rate c + a t sampled at 100 Hz: the rectangle rule sums to c t + a (t^2 - h t) / 2 at
-    # each sample, h a t / 2 short of the integral; read at the 10 Hz frames from the first
-    # frame. At the frame rate the shortfall would be ten times larger (the ablation).
+def test_gyro_yaw_is_the_trapezoid_rule_at_the_imu_rate():
+    # rate c + a t sampled at 100 Hz: the trapezoid rule integrates it exactly, read at the
+    # 10 Hz frames from the first frame. The rectangle rule (the ablation: each sample held
+    # over its interval, as before) falls short by h a t / 2, half a sample of the turn's
+    # rate change; through a turn that is 0.25 degrees at 50 deg/s, and the views measure it
+    # (docs/design.md#gyro-bias-from-views).
     h, c, a = 0.01, 0.2, 0.05
     ti = np.arange(1001) * h
     imu = _imu(ti, np.zeros((ti.size, 3)), c + a * ti)
     frames = ti[30::10]                                 # frames from 0.3 s, on the IMU grid
     yaw = _gyro_yaw(imu, frames)
-    rect = lambda tt, hh: c * tt + a * (tt**2 - hh * tt) / 2
-    expect = rect(frames, h) - rect(frames[0], h)
-    # sums of 1000 terms of size <= 0.25 h: 1000 u 2.5 ~ 3e-13
-    np.testing.assert_allclose(yaw, expect, rtol=0, atol=1e-11)
     exact = c * (frames - frames[0]) + a * (frames**2 - frames[0] ** 2) / 2
-    short = exact - yaw
+    # sums of 1000 terms of size <= 0.25 h: 1000 u 2.5 ~ 3e-13
+    np.testing.assert_allclose(yaw, exact, rtol=0, atol=1e-11)
+    gz = imu.gyro_rad_s[:, 2]
+    rect = np.interp(frames, ti, np.concatenate([[0.0], np.cumsum(gz[:-1] * h)]))
+    short = exact - (rect - rect[0])
     np.testing.assert_allclose(short, a * h * (frames - frames[0]) / 2, rtol=0, atol=1e-11)
-    assert np.abs(exact - (rect(frames, 0.1) - rect(frames[0], 0.1))).max() > 5 * np.abs(short).max()
+    assert short.max() > 1e-4
 
 
 def test_imu_source_is_exact_for_held_accelerations():

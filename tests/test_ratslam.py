@@ -925,3 +925,114 @@ def test_a_young_template_corrects_the_heading_less(short_dataset, by_age, age_s
     assert turned == pytest.approx(-gain * w * 0.05, rel=1e-9, abs=1e-15)
     if by_age:
         assert (w < 0.1) if age_s < 1 else (w > 0.95)
+
+
+@pytest.fixture(scope="module")
+def offset_gyro_dataset(tmp_path_factory):
+    """The "home" triangle (15 s at 4 m) with a z gyroscope of no noise and no drift but a
+    constant bias of 0.005 rad/s (0.29 deg/s, 4.3 degrees over the flight)."""
+    import dataclasses
+
+    sim = dataclasses.replace(SIM, imu=dataclasses.replace(SIM.imu, gyro_noise_rad_s=(0.05, 0.05, 0.0),
+                                                           gyro_drift_rad_s=(0.1, 0.1, 0.0)))
+    path = tmp_path_factory.mktemp("triangle") / "home.tum"
+    write_tum(path, *_polygon_flight([(0, 0), (8, 0), (4, 7), (0, 0)], 4.0))
+    ds = simulate(str(path), seed=0, config=sim)
+    gyro = ds.imu.gyro_rad_s.copy()
+    gyro[:, 2] += 0.005
+    return dataclasses.replace(ds, imu=ds.imu._replace(gyro_rad_s=gyro))
+
+
+@pytest.fixture(scope="module")
+def offset_gyro_triangle(offset_gyro_dataset):
+    """:func:`offset_gyro_dataset` flown with the bias filter (a prior of 0.5 deg/s) and without."""
+    # the gyroscope has a bias at launch, so the filter is told so (the default prior is the
+    # default model's: no bias at launch)
+    return {on: run_ratslam(offset_gyro_dataset, RatSlamConfig(ratslam=RatSlamParams(
+        gyro_bias_from_views=on, gyro_bias_prior_sd_deg_s=0.5))) for on in (True, False)}
+
+
+def test_a_bias_measurement_is_free_of_the_loops_own_turns(offset_gyro_dataset):
+    """gyro_bias_from_views (docs/design.md#gyro-bias-from-views): a familiar view's offset
+    measures the estimate's error now minus its error at the template, and the loop takes
+    off what it turned the estimate itself since then. The map turned by +0.03 rad after
+    the template was learnt, the same ground seen again with the gyroscope still: the view
+    measures about +0.03 (its noise: 0.17 degrees), the filter is given the offset less
+    0.03 exactly, about 0 (no bias)."""
+    ds = offset_gyro_dataset   # at 4 m: the down view is centred on the nadir and measures its heading
+    slam, key = _one_view_learnt(ds, RatSlamParams(inject_min_age_templates=0, gyro_bias_from_views=True))
+    given = []
+    update = slam.gyro_bias.update
+    slam.gyro_bias.update = lambda y, a: given.append((y, a)) or update(y, a)
+    slam.em.correct_heading(-0.03, 1.0)
+    slam.t_s += 2.0
+    view = slam.see(FrameInput(ds.frames[0], ds.down_frames[0], 0.1, np.zeros(3), 0.0))
+    assert view.heading_measured and view.heading_template_id == key
+    slam.map(view, None)
+    assert not given    # a run of measurements against one template is given when it ends
+    slam.map(view._replace(heading_measured=False), None)
+    noise = 3.0 * math.radians(0.17)
+    assert abs(view.heading_offset_rad - 0.03) < noise
+    assert len(given) == 1 and given[0][1] == pytest.approx(2.0, abs=1e-12)
+    assert given[0][0] == pytest.approx(view.heading_offset_rad - 0.03, abs=1e-12) and abs(given[0][0]) < noise
+
+
+def test_a_run_of_measurements_against_one_template_counts_once(short_dataset):
+    """Successive frames measured against one template share its g_T, so their white noise
+    is one random walk: the filter is given a run once, its last (oldest) measurement, when
+    the run ends (another template measured, or none), and a later run against the same
+    template only its increment since then. The ablation of the idea is the filter fed
+    every frame: each of a run's frames would count as news (docs/design.md#gyro-bias-from-views)."""
+    slam, key = _one_view_learnt(short_dataset, RatSlamParams(gyro_bias_from_views=True))
+    given = []
+    slam.gyro_bias.update = lambda y, a: given.append((y, a)) or True
+    slam._link_c[key + 1] = slam._link_c[key]
+    for age in (0.1, 0.2, 0.3):          # a run against the template: nothing yet
+        slam._bias_measurement(key, 0.001 * age, age)
+    assert given == []
+    slam._bias_measurement(key + 1, 0.0, 0.1)   # another template: the first run ends, once
+    assert given == [(pytest.approx(0.0003), pytest.approx(0.3))]
+    slam._bias_measurement(-1, math.nan, math.nan)   # no measurement: the second run ends
+    assert len(given) == 2 and given[1] == (pytest.approx(0.0), pytest.approx(0.1))
+    slam._bias_measurement(key, 0.0010, 1.0)          # the first template again, later
+    slam._bias_measurement(-1, math.nan, math.nan)
+    assert given[2] == (pytest.approx(0.0010 - 0.0003), pytest.approx(1.0 - 0.3))
+    slam._bias_measurement(-1, math.nan, math.nan)    # nothing pending: nothing given
+    assert len(given) == 3
+
+
+@pytest.mark.parametrize("on", [True, False])
+def test_the_loop_takes_the_bias_off_the_yaw_rate(short_dataset, on):
+    """With gyro_bias_from_views the frame's yaw change less the filter's bias times the
+    interval turns the map's estimate (and drives the heading network); off (the
+    ablation), the gyroscope's yaw change as it is."""
+    from slam.ratslam import RatSlam
+
+    slam = RatSlam(RatSlamConfig(ratslam=RatSlamParams(gyro_bias_from_views=on)),
+                   start_xyz_m=short_dataset.position_xyz_m[0], start_yaw_rad=0.0, down_camera=SIM.down_camera)
+    if on:
+        slam.gyro_bias.bias_rad_s = 0.01
+    ds = short_dataset
+    slam.process_frame(FrameInput(ds.frames[0], ds.down_frames[0], 0.0, np.zeros(3), 0.0))
+    yaw0 = float(slam.em.current_pose()[1])
+    slam.process_frame(FrameInput(ds.frames[1], ds.down_frames[1], 0.1, np.zeros(3), 0.02))
+    turned = float(slam.em.current_pose()[1]) - yaw0
+    assert turned == pytest.approx(0.02 - (0.01 * 0.1 if on else 0.0), abs=1e-12)
+    assert slam._gyro_yaw == pytest.approx(0.02, abs=1e-15)   # the raw yaw is counted either way
+
+
+def test_the_views_find_a_gyro_bias(offset_gyro_triangle):
+    """The filter's estimate at the end is within 3 of its own standard deviations of the
+    0.005 rad/s bias put in (measured: 0.00479 +- 0.00023), and the map's largest heading
+    error is smaller with it than without (the ablation; measured 0.70 against 1.57 degrees:
+    off, the young views' corrections hold the heading only as far as a bias lets them)."""
+    err = {}
+    for on, res in offset_gyro_triangle.items():
+        e = (res.estimate_yaw_rad - res.groundtruth_yaw_rad + math.pi) % (2 * math.pi) - math.pi
+        err[on] = float(np.degrees(np.abs(e)).max())
+    b = offset_gyro_triangle[True].metrics["gyro_bias"]
+    print(f"bias {b['estimate_rad_s']:.5f} +- {b['sd_rad_s']:.5f} rad/s ({b['updates']} updates, "
+          f"{b['refused']} refused); largest heading error {err[True]:.2f} deg with it, {err[False]:.2f} without")
+    assert abs(b["estimate_rad_s"] - 0.005) < 3.0 * b["sd_rad_s"] and b["sd_rad_s"] < 0.001
+    assert err[True] < err[False]
+    assert "gyro_bias" not in offset_gyro_triangle[False].metrics

@@ -1,0 +1,53 @@
+"""benchmarks/evaluate_slam.py (``make evaluate``): the configuration of its runs, and its
+refusal of a bad ``--config`` before any run."""
+
+from __future__ import annotations
+
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+SCRIPT = ROOT / "benchmarks" / "evaluate_slam.py"
+
+
+@pytest.fixture(scope="module")
+def evaluate():
+    spec = importlib.util.spec_from_file_location("evaluate_slam", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_a_config_reaches_the_loop_and_the_flight(evaluate):
+    """--config's Rat-SLAM tables and [simulation.*] overrides, the odometry source and the
+    silenced networks all reach the run's configs, without one overwriting another."""
+    tables = {"ratslam": {"gyro_bias_from_views": False}, "pose_cells_xyz": {"target_spikes": 40},
+              "odometry": {"source": "imu"}, "simulation": {"imu": {"gyro_noise_rad_s": [0.05, 0.05, 0.03]}}}
+    cfg, sim = evaluate.configs("visual_inertial", True, tables, noise_scale=2.0)
+    assert cfg.ratslam.gyro_bias_from_views is False and cfg.odometry.source == "visual_inertial"
+    assert cfg.pose_cells_xyz.target_spikes == 40 and cfg.pose_cells_xyz.exc_current_a == 1e-15
+    assert cfg.pose_cells_yaw.bias_a == 0.0
+    assert sim.imu.gyro_noise_rad_s[2] == pytest.approx(0.06)   # the override, then the noise scale
+    assert sim.down_camera.enabled                              # what the default odometry needs
+    from slam.ratslam import RatSlamConfig
+
+    default_cfg, default_sim = evaluate.configs("visual_inertial", False)   # no --config: the defaults
+    assert default_cfg.ratslam == RatSlamConfig().ratslam and default_sim.imu.gyro_noise_rad_s[2] == 0.015
+
+
+@pytest.mark.parametrize("text, names", [('[ratslam]\ngyro_bias_from_views = "yes"\n', "gyro_bias_from_views"),
+                                         ("[simulation.imu]\ngyro_nois = 1\n", "gyro_nois"),
+                                         ("[ratslam\n", "bad.toml")])
+def test_a_bad_config_is_refused_in_one_line_before_any_run(tmp_path, text, names):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    out = tmp_path / "out"
+    p = subprocess.run([sys.executable, str(SCRIPT), "--config", str(path), "--out", str(out), "--flights", "T1"],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode != 0 and "Traceback" not in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and names in p.stderr
+    assert not out.exists()
