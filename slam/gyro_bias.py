@@ -18,7 +18,8 @@ rate drift, q_b = 2 f sigma_d^2 / rate rad^2/s^3) between frames, and per measur
 (the white noise integrated over a, q_w = sigma^2 / rate; the view's own noise R; the
 bias's change within a). A measurement whose innovation is beyond ``gate_sd`` standard
 deviations is refused (a false match). The heading the loop integrates is the gyroscope's
-minus b's estimate.
+minus b's estimate. The loop gives the filter one measurement per run of frames against a
+template (:meth:`slam.ratslam.RatSlam._bias_measurement`): their white noise is one walk.
 """
 
 from __future__ import annotations

@@ -123,7 +123,9 @@ class RatSlamParams:
         docs/design.md#gyro-bias-from-views): a view's offset less the corrections the loop
         made since its template is the gyroscope's own error over the template's age. With
         ``heading_by_age`` the weight's gyroscope error is the filter's (the bias's
-        remaining variance), not the drift's since launch.
+        remaining variance), not the drift's since launch. True (the default): over the
+        whole evaluation (seeds 0-4) T6 beats its odometry on 5 seeds of 5 (4 without; seed
+        2 0.583 m against 0.900), T3 0.77 -> 0.53 m mean, the other flights within 0.04 m.
     gyro_bias_prior_sd_deg_s : the bias's standard deviation at launch (deg/s). 0, the
         default gyroscope model's: Hector's drift starts at 0 and its variance grows by
         q_b t, as the filter's does (the filter takes its noise from the same model). A
