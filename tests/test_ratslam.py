@@ -905,15 +905,18 @@ def test_heading_weight_is_the_gain_of_the_gyro_error_since_the_template():
     assert heading_weight(math.inf, 50.0, 0.17) == 1.0
 
 
-@pytest.mark.parametrize("by_age, age_s", [(True, 0.2), (True, 60.0), (False, 0.2)])
-def test_a_young_template_corrects_the_heading_less(short_dataset, by_age, age_s):
+@pytest.mark.parametrize("by_age, age_s, bias", [(True, 0.2, False), (True, 60.0, False), (False, 0.2, False),
+                                                (True, 0.2, True), (True, 60.0, True)])
+def test_a_young_template_corrects_the_heading_less(short_dataset, by_age, age_s, bias):
     """heading_by_age (docs/design.md#heading-by-age): a familiar view measures the heading
     against its template; learnt ``age_s`` ago, the map turns by -heading_gain x weight x
     offset, weight = heading_weight(age, t): 0.2 s a few per cent, a minute nearly all. The
-    ablation: off, the full -heading_gain x offset whatever the age."""
+    ablation: off, the full -heading_gain x offset whatever the age. With the bias filter
+    (``bias``) the weight's drift term is the filter's variance (#gyro-bias-from-views)."""
     from slam.ratslam import heading_weight
 
-    slam, key = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0, heading_by_age=by_age))
+    slam, key = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0, heading_by_age=by_age,
+                                                              gyro_bias_from_views=bias))
     slam.t_s = 70.0
     slam._link_time[key] = slam.t_s - age_s
     view = slam._last_view._replace(heading_offset_rad=0.05, heading_measured=True, heading_template_id=key)
@@ -921,7 +924,8 @@ def test_a_young_template_corrects_the_heading_less(short_dataset, by_age, age_s
     slam.map(view, None)
     turned = float(slam.em.current_pose()[1]) - yaw0
     gain = slam.config.ratslam.heading_gain
-    w = heading_weight(age_s, slam.t_s, slam.config.ratslam.heading_view_sd_deg) if by_age else 1.0
+    var_b = slam.gyro_bias.var_rad2_s2 if bias else None
+    w = heading_weight(age_s, slam.t_s, slam.config.ratslam.heading_view_sd_deg, var_b) if by_age else 1.0
     assert turned == pytest.approx(-gain * w * 0.05, rel=1e-9, abs=1e-15)
     if by_age:
         assert (w < 0.1) if age_s < 1 else (w > 0.95)
