@@ -71,17 +71,17 @@ def configs(source: str, silenced: bool, tables: dict | None = None, noise_scale
     """The Rat-SLAM and flight configs of a run: ``tables`` (a --config file's, its
     [simulation.*] overrides under "simulation") with the odometry ``source``, and the two
     networks silenced if ``silenced``."""
-    from slam.ratslam import config_from_mapping
-    from slam.runs import simulation_config
+    from slam.runs import ratslam_config, simulation_config
 
     mapping = {k: dict(v) for k, v in (tables or {}).items() if k != "simulation"}
     mapping["odometry"] = {**mapping.get("odometry", {}), "source": source}
     if silenced:
         for name, values in SILENCED.items():
             mapping[name] = {**mapping.get(name, {}), **values}
-    cfg = config_from_mapping(mapping)
-    sim = simulation_config({"simulation": (tables or {}).get("simulation", {}), "noise_scale": noise_scale}, cfg)
-    return cfg, sim
+    # a run's parameters as slam stats / slam sweep have them (slam.runs)
+    params = {"config": mapping, "simulation": (tables or {}).get("simulation", {}), "noise_scale": noise_scale}
+    cfg = ratslam_config(params)
+    return cfg, simulation_config(params, cfg)
 
 
 def fly(flight: str, source: str, seed: int, silenced: bool, out: str, tables: dict | None = None,

@@ -77,13 +77,19 @@ class GyroBiasFilter:
         a = float(age_s)
         return self.q_w * a + self.r_rad2 + self.q_b * a ** 3 / 3.0
 
+    def innovation_var(self, age_s: float) -> float:
+        """The variance of a measurement over a template ``age_s`` old about the filter's
+        prediction b a: the bias's remaining variance a^2 var_b plus :meth:`measurement_var`."""
+        a = float(age_s)
+        return a * a * self.var_rad2_s2 + self.measurement_var(a)
+
     def update(self, y_rad: float, age_s: float) -> bool:
         """One measurement y = b a + nu (rad) over a template ``age_s`` old; False if the
         age is not positive, y is not finite, or the innovation is past the gate."""
         a = float(age_s)
         if not (a > 0 and math.isfinite(a) and math.isfinite(y_rad)):
             return False
-        s = a * a * self.var_rad2_s2 + self.measurement_var(a)   # innovation variance
+        s = self.innovation_var(a)
         innovation = float(y_rad) - a * self.bias_rad_s
         if innovation * innovation > self.gate_sd ** 2 * s:
             self.refused += 1

@@ -282,7 +282,7 @@ def dataset_down_camera(dataset: Dataset) -> CameraParams | None:
 _GYRO_HEADING_Q = bias_noise_of(ImuParams())
 
 
-def heading_weight(age_s: float, t_s: float, view_sd_deg: float, bias_var_rad2_s2: float | None = None) -> float:
+def heading_weight(age_s: float, t_s: float, view_sd_deg: float, gyro_bias: GyroBiasFilter | None = None) -> float:
     """The weight of a familiar view's heading measurement against a template learnt
     ``age_s`` ago, ``t_s`` into the flight: the Kalman gain P / (P + R) of the heading error
     the gyroscope has added since the template (docs/design.md#heading-by-age).
@@ -292,18 +292,18 @@ def heading_weight(age_s: float, t_s: float, view_sd_deg: float, bias_var_rad2_s
     0 at launch: variance 2 f sigma_d^2 t / rate after t, turning the heading by the drift
     times a), with the default sensor model's z gyroscope (slam.sensors.ImuParams); R the
     variance of a view's heading measurement, ``view_sd_deg`` (measured: 0.17 degrees, tests).
-    An age that is not finite (a template without a link time) weighs 1. With
-    ``bias_var_rad2_s2`` (the bias filter's variance, ``gyro_bias_from_views``) the drift's
-    term is the bias left after the filter, P = q_w a + (var_b + q_d a / 3) a^2."""
+    An age that is not finite (a template without a link time) weighs 1. With the bias
+    filter (``gyro_bias``, ``gyro_bias_from_views``) P + R is the filter's innovation
+    variance (:meth:`slam.gyro_bias.GyroBiasFilter.innovation_var`): the drift's term is the
+    bias left after the filter, P = q_w a + (var_b + q_d a / 3) a^2."""
     if not math.isfinite(age_s):
         return 1.0
-    q_w, q_d = _GYRO_HEADING_Q
     a = max(float(age_s), 0.0)
-    if bias_var_rad2_s2 is None:
-        p = q_w * a + q_d * max(float(t_s), 0.0) * a * a
-    else:
-        p = q_w * a + (float(bias_var_rad2_s2) + q_d * a / 3.0) * a * a
     r = math.radians(view_sd_deg) ** 2
+    if gyro_bias is not None:
+        return max(1.0 - r / gyro_bias.innovation_var(a), 0.0) if a > 0 else 0.0
+    q_w, q_d = _GYRO_HEADING_Q
+    p = q_w * a + q_d * max(float(t_s), 0.0) * a * a
     return p / (p + r)
 
 
@@ -689,8 +689,7 @@ class RatSlam:
             self._bias_measurement(view.heading_template_id if offset is not None else -1,
                                    math.nan if offset is None else offset, age)
         if offset is not None and self.config.ratslam.heading_by_age:
-            var_b = self.gyro_bias.var_rad2_s2 if self.gyro_bias is not None else None
-            gain *= heading_weight(age, self.t_s, self.config.ratslam.heading_view_sd_deg, var_b)
+            gain *= heading_weight(age, self.t_s, self.config.ratslam.heading_view_sd_deg, self.gyro_bias)
         if offset is not None and not upd.loop_closure and gain > 0:
             self.em.correct_heading(offset, gain)
             self.heading_corrections += 1

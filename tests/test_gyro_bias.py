@@ -93,3 +93,30 @@ def test_bad_filter_parameters_are_named(field, value):
     kw[field] = value
     with pytest.raises(InputError, match=f"GyroBiasFilter.{field}"):
         GyroBiasFilter(**kw)
+
+
+def test_a_run_against_one_template_fed_every_frame_is_overconfident():
+    """Why the loop gives a run of frames against one template to the filter once
+    (slam.ratslam.RatSlam._bias_measurement, docs/design.md#gyro-bias-from-views): their
+    white noise is one random walk from the template. Over 300 trials of 10 runs of 20
+    frames (ages 0.1-2 s, a new walk per run), the end point of each run keeps the
+    filter's error at its stated variance (mean of z^2 within 4 x sqrt(2 / 300) of 1);
+    every frame fed (the ablation) counts the walk twenty times, and the error is more than
+    twice the variance the filter claims."""
+    rng = np.random.default_rng(11)
+    ages = np.linspace(0.1, 2.0, 20)
+    z2 = {"end": [], "every": []}
+    for _ in range(300):
+        b = rng.normal(0.0, math.radians(0.2))
+        f = {k: GyroBiasFilter(Q_W, 0.0, R, prior_sd_rad_s=math.radians(0.2), gate_sd=math.inf) for k in z2}
+        for _ in range(10):
+            walk = np.cumsum(rng.normal(0.0, math.sqrt(Q_W * 0.1), ages.size))   # the white noise since T
+            y = b * ages + walk + rng.normal(0.0, math.sqrt(R), ages.size)       # each frame's own view noise
+            f["end"].update(y[-1], ages[-1])
+            for yk, ak in zip(y, ages):
+                f["every"].update(yk, ak)
+        for k in z2:
+            z2[k].append((f[k].bias_rad_s - b) ** 2 / f[k].var_rad2_s2)
+    print(f"mean z^2: end points {np.mean(z2['end']):.2f}, every frame {np.mean(z2['every']):.2f}")
+    assert abs(np.mean(z2["end"]) - 1.0) < 4.0 * math.sqrt(2.0 / 300)
+    assert np.mean(z2["every"]) > 2.0

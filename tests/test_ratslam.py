@@ -924,8 +924,12 @@ def test_a_young_template_corrects_the_heading_less(short_dataset, by_age, age_s
     slam.map(view, None)
     turned = float(slam.em.current_pose()[1]) - yaw0
     gain = slam.config.ratslam.heading_gain
-    var_b = slam.gyro_bias.var_rad2_s2 if bias else None
-    w = heading_weight(age_s, slam.t_s, slam.config.ratslam.heading_view_sd_deg, var_b) if by_age else 1.0
+    w = heading_weight(age_s, slam.t_s, slam.config.ratslam.heading_view_sd_deg,
+                       slam.gyro_bias if bias else None) if by_age else 1.0
+    if bias and by_age:   # by hand: P = q_w a + (var_b + q_d a / 3) a^2, the filter's
+        q_w, q_d = 0.015**2 / 100.0, 2.0 / 3600.0 * 0.1**2 / 100.0
+        p = q_w * age_s + (slam.gyro_bias.var_rad2_s2 + q_d * age_s / 3.0) * age_s**2
+        assert w == pytest.approx(p / (p + math.radians(0.17) ** 2), rel=1e-9)
     assert turned == pytest.approx(-gain * w * 0.05, rel=1e-9, abs=1e-15)
     if by_age:
         assert (w < 0.1) if age_s < 1 else (w > 0.95)
