@@ -7,7 +7,10 @@ A 30x30x36 pose-cell population (32,400 cells) at dt = 1 ms with a constant 1.5 
 (every cell spikes about every 26 steps, so the reset path is exercised). Target: >= 1e9
 neuron-updates/s on 2 cores. memslam: the numba kernels of the four integrators
 ("series", the default; "incremental"; "exact"; "euler") with 2 threads and with 1, and
-the numpy reference.
+the numpy reference. Beside them the floor: the affine map of a step at a frozen M (two
+multiply-adds per state variable, the threshold test, a reset on the grid), in the
+integrators' blocks and threads; every integrator does at least this per cell and step, so
+where the floor is near the target, so is the best integrator the machine can run.
 
 The peer: Brian2's C++ standalone device on the same equations, size, dt, steps and
 stimulus (benchmarks/brian2_neuron.py, run by Brian2's own interpreter in
@@ -120,6 +123,78 @@ def time_compiled(pop, current, steps, threads) -> float:
     rate = pop.size * steps / (time.perf_counter() - t0)
     pop.record_steps(steps, pop.energy, pop.energy_total)  # keep the population's clock right
     return rate
+
+
+# ---------------------------------------------------------------------------------------
+# the floor: the least work a step of any of the integrators does
+# ---------------------------------------------------------------------------------------
+
+@numba.njit(nogil=True, fastmath={"reassoc", "contract", "nsz"})
+def _floor_block(v, phi, pol, current, e, b, a, c, count, v_th, v_reset):
+    """A step of the affine map that eq. (1) is over a step at a frozen M (V' = e V + b I,
+    flux a V + c I), reset on the step's grid: what every integrator does per cell at the
+    least (its loads, two multiply-adds per state variable, the threshold test, the stores),
+    without M moving, the crossing inside the step or a sync."""
+    src = 0.0
+    for j in range(v.size):
+        vv, ii = v[j], current[j]
+        v1 = e[j] * vv + b[j] * ii
+        flux = a[j] * vv + c[j] * ii
+        fired = v1 >= v_th
+        v[j] = v_reset if fired else v1
+        phi[j] = phi[j] + pol[j] * flux
+        count[j] = np.int32(1) if fired else np.int32(0)
+        src += ii * flux
+    return src
+
+
+@numba.njit(nogil=True, parallel=True)
+def _floor_steps(v, phi, pol, current, e, b, a, c, count, v_th, v_reset, steps, block):
+    """``steps`` floor steps, blocks of ``block`` cells in parallel as the integrators' steps."""
+    n = v.size
+    n_blocks = (n + block - 1) // block
+    total = 0.0
+    for _ in range(steps):
+        acc = np.zeros(n_blocks)
+        for k in numba.prange(n_blocks):
+            lo, hi = k * block, min(n, (k + 1) * block)
+            acc[k] = _floor_block(v[lo:hi], phi[lo:hi], pol[lo:hi], current[lo:hi], e[lo:hi], b[lo:hi],
+                                  a[lo:hi], c[lo:hi], count[lo:hi], v_th, v_reset)
+        total += acc.sum()
+    return total
+
+
+def floor_arrays(shape):
+    """The floor's arrays for the benchmark's population: the coefficients of the affine
+    map at M0 (e = exp(-dt / (M C)), b = M (1 - e), a = C b, c = M (dt - a))."""
+    npar, mpar = NeuronParams(), MemristorParams()
+    n = int(np.prod(shape))
+    m, dt, c_f = mpar.m0_ohm, npar.dt_s, npar.c_f
+    e = np.exp(-dt / (m * c_f))
+    b = m * (1.0 - e)
+    coeffs = [np.full(n, x) for x in (e, b, c_f * b, m * (dt - c_f * b))]
+    return ([np.full(n, npar.v_reset_v), np.zeros(n), np.ones(n), np.full(n, DRIVE_A)] + coeffs
+            + [np.zeros(n, dtype=np.int32), npar.v_th_v, npar.v_reset_v])
+
+
+def time_floor(arrays, steps, threads) -> float:
+    numba.set_num_threads(threads)
+    n = arrays[0].size
+    t0 = time.perf_counter()
+    _floor_steps(*arrays, steps, kernels._BLOCK)   # the integrators' blocks
+    return n * steps / (time.perf_counter() - t0)
+
+
+def cpu_model() -> str:
+    """The processor's model name and widest vector extension (the figures depend on both)."""
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return platform.processor() or "unknown"
+    name = next((ln.split(":", 1)[1].strip() for ln in info.splitlines() if ln.startswith("model name")), "unknown")
+    flags = next((ln.split(":", 1)[1].split() for ln in info.splitlines() if ln.startswith("flags")), [])
+    simd = next((f for f in ("avx512f", "avx2", "avx", "sse4_2") if f in flags), "none")
+    return f"{name} ({simd})"
 
 
 def memslam_spikes(shape, method, currents, steps):
@@ -236,7 +311,7 @@ def main() -> None:
     threads = tuple(args.threads)
     load_start = os.getloadavg()
     print(f"{n} cells, dt = 1 ms, {args.steps} steps x {args.repeats} repeats, load average "
-          f"{load_start[0]:.1f} on {os.cpu_count()} cores", flush=True)
+          f"{load_start[0]:.1f} on {os.cpu_count()} cores of {cpu_model()}", flush=True)
 
     work = Path(tempfile.mkdtemp(prefix="bench-neuron-brian2-"))
     try:
@@ -263,7 +338,12 @@ def main() -> None:
         mem = {(m, t): [] for m in METHODS for t in threads}
         fused = {(m, t): [] for m in METHODS for t in threads}
         bri = {(m, t): [] for m in METHODS for t in threads}
+        floor = floor_arrays(shape)
+        time_floor(floor, 2, threads[0])  # compile
+        low = {t: [] for t in threads}
         for _ in range(args.repeats):
+            for t in threads:
+                low[t].append(time_floor(floor, args.steps, t))
             for m in METHODS:
                 for t in threads:
                     mem[m, t].append(time_population(*pops[m], args.steps, t))
@@ -295,6 +375,12 @@ def main() -> None:
                              f"[{loop / peer:5.2f}]")
                 rows.append(row)
                 print(line, flush=True)
+        for t in threads:
+            rate = max(low[t])
+            rows.append(dict(backend="numba", method="floor", threads=t, best_updates_per_s=rate,
+                             median_updates_per_s=statistics.median(low[t]), repeats=low[t]))
+            print(f"floor (a frozen-M affine step, reset on the grid) {t} thread(s) {rate:9.3e} neuron-updates/s"
+                  f"; series [one call] at {max(fused['series', t]) / rate:4.2f} of it", flush=True)
         for m in METHODS:  # the numpy reference, fewer steps
             pop, current = warm_population(shape, m, backend="numpy")
             steps = max(args.steps // 20, 20)
@@ -325,7 +411,7 @@ def main() -> None:
 
     load_end = os.getloadavg()
     out = dict(shape=shape, cells=n, dt_s=1e-3, steps=args.steps, repeats=args.repeats, drive_a=DRIVE_A,
-               cpu_count=os.cpu_count(), machine=platform.machine(), load_average_start=load_start[0],
+               cpu_count=os.cpu_count(), machine=platform.machine(), cpu=cpu_model(), load_average_start=load_start[0],
                load_average_end=load_end[0], numba=numba.__version__, target_updates_per_s=1e9,
                brian2=brian2_note, brian2_compile_s={f"{r['model']}-{r['threads']}t": r["compile_s"]
                                                       for r in (b2 or {}).get("timed", [])},
