@@ -8,9 +8,10 @@ A 30x30x36 pose-cell population (32,400 cells) at dt = 1 ms with a constant 1.5 
 neuron-updates/s on 2 cores. memslam: the numba kernels of the four integrators
 ("series", the default; "incremental"; "exact"; "euler") with 2 threads and with 1, and
 the numpy reference. Beside them the floor: the affine map of a step at a frozen M (two
-multiply-adds per state variable, the threshold test, a reset on the grid), in the
-integrators' blocks and threads; every integrator does at least this per cell and step, so
-where the floor is near the target, so is the best integrator the machine can run.
+multiply-adds per state variable over per-cell coefficients, the threshold test, a reset on
+the grid), in the integrators' blocks and threads. An integrator of the exact model does at
+least this per cell and step (and moves M, places the crossings inside the step and syncs),
+so none runs faster: where the floor is near the target, the target is out of reach.
 
 The peer: Brian2's C++ standalone device on the same equations, size, dt, steps and
 stimulus (benchmarks/brian2_neuron.py, run by Brian2's own interpreter in
