@@ -192,8 +192,11 @@ def cpu_model() -> str:
         info = Path("/proc/cpuinfo").read_text()
     except OSError:
         return platform.processor() or "unknown"
-    name = next((ln.split(":", 1)[1].strip() for ln in info.splitlines() if ln.startswith("model name")), "unknown")
-    flags = next((ln.split(":", 1)[1].split() for ln in info.splitlines() if ln.startswith("flags")), [])
+    fields = {}
+    for line in info.splitlines():   # the first processor's fields
+        key, _, value = line.partition(":")
+        fields.setdefault(key.strip(), value.strip())
+    name, flags = fields.get("model name", "unknown"), fields.get("flags", "").split()
     simd = next((f for f in ("avx512f", "avx2", "avx", "sse4_2") if f in flags), "none")
     return f"{name} ({simd})"
 

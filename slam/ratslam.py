@@ -686,16 +686,15 @@ class RatSlam:
         gain = self.config.ratslam.heading_gain
         age = self.t_s - self._link_time.get(view.heading_template_id, -math.inf)
         if self.gyro_bias is not None:
-            self._bias_measurement(view.heading_template_id if offset is not None else -1,
-                                   math.nan if offset is None else offset, age)
+            self._bias_measurement(view.heading_template_id, offset, age)
         if offset is not None and self.config.ratslam.heading_by_age:
             gain *= heading_weight(age, self.t_s, self.config.ratslam.heading_view_sd_deg, self.gyro_bias)
         if offset is not None and not upd.loop_closure and gain > 0:
             self.em.correct_heading(offset, gain)
             self.heading_corrections += 1
 
-    def _bias_measurement(self, key: int, offset_rad: float, age_s: float) -> None:
-        """The frame's heading measurement against template ``key`` (-1: none) for the bias
+    def _bias_measurement(self, key: int, offset_rad: float | None, age_s: float) -> None:
+        """The frame's heading measurement against template ``key`` (``offset_rad`` None: none) for the bias
         filter (docs/design.md#gyro-bias-from-views): the view's offset less the loop's own
         turns since the template is the gyroscope's error over ``age_s``, y = g_now - g_T.
 
@@ -706,7 +705,7 @@ class RatSlam:
         template already used gives only its increment since the last one (independent of
         what the filter has had)."""
         pending = self._bias_pending
-        if key >= 0 and key in self._link_c:
+        if offset_rad is not None and key in self._link_c:
             y = offset_rad - float(wrap_angle_rad(self._c_see - self._link_c[key]))
             if pending is not None and pending[0] != key:
                 self._bias_flush(*pending)

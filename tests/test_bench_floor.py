@@ -3,26 +3,19 @@ judged against. It must compute the model's step (at a frozen M), or it is no fl
 
 from __future__ import annotations
 
-import importlib.util
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from hwsim import MemristorParams, NeuronParams
 from hwsim.kernels import exact_cell, neuron_constants
-
-ROOT = Path(__file__).resolve().parent.parent
-SCRIPT = ROOT / "benchmarks" / "bench_neuron.py"
+from script_helpers import load_benchmark
 
 
 @pytest.fixture(scope="module")
 def bench():
-    spec = importlib.util.spec_from_file_location("bench_neuron", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_benchmark("bench_neuron")
 
 
 def test_the_floor_step_is_the_exact_step_at_a_frozen_m(bench):

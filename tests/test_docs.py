@@ -7,22 +7,19 @@ and fails on a citation whose file or section does not exist. Fast (text only).
 
 from __future__ import annotations
 
-import importlib.util
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from script_helpers import load_benchmark
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = ROOT / "benchmarks" / "check_doc_anchors.py"
 
 
 def _checker():
-    spec = importlib.util.spec_from_file_location("check_doc_anchors", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_benchmark("check_doc_anchors")
 
 
 def test_every_citation_of_the_docs_resolves():

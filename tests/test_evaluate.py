@@ -3,12 +3,12 @@ refusal of a bad ``--config`` before any run."""
 
 from __future__ import annotations
 
-import importlib.util
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from script_helpers import load_benchmark
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = ROOT / "benchmarks" / "evaluate_slam.py"
@@ -16,10 +16,7 @@ SCRIPT = ROOT / "benchmarks" / "evaluate_slam.py"
 
 @pytest.fixture(scope="module")
 def evaluate():
-    spec = importlib.util.spec_from_file_location("evaluate_slam", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_benchmark("evaluate_slam")
 
 
 def test_a_config_reaches_the_loop_and_the_flight(evaluate):

@@ -1000,12 +1000,12 @@ def test_a_run_of_measurements_against_one_template_counts_once(short_dataset):
     assert given == []
     slam._bias_measurement(key + 1, 0.0, 0.1)   # another template: the first run ends, once
     assert given == [(pytest.approx(0.0003), pytest.approx(0.3))]
-    slam._bias_measurement(-1, math.nan, math.nan)   # no measurement: the second run ends
+    slam._bias_measurement(-1, None, math.nan)   # no measurement: the second run ends
     assert len(given) == 2 and given[1] == (pytest.approx(0.0), pytest.approx(0.1))
     slam._bias_measurement(key, 0.0010, 1.0)          # the first template again, later
-    slam._bias_measurement(-1, math.nan, math.nan)
+    slam._bias_measurement(-1, None, math.nan)
     assert given[2] == (pytest.approx(0.0010 - 0.0003), pytest.approx(1.0 - 0.3))
-    slam._bias_measurement(-1, math.nan, math.nan)    # nothing pending: nothing given
+    slam._bias_measurement(-1, None, math.nan)    # nothing pending: nothing given
     assert len(given) == 3
 
 

@@ -6,7 +6,6 @@ no report behind."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import re
 import subprocess
@@ -14,6 +13,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from script_helpers import load_benchmark
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = ROOT / "benchmarks" / "make_report.py"
@@ -90,10 +90,7 @@ def test_the_numbers_are_the_runs(tiny_report):
 
 
 def _load_script():
-    spec = importlib.util.spec_from_file_location("make_report_under_test", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_benchmark("make_report", "make_report_under_test")
 
 
 def test_a_failed_step_leaves_no_report(tmp_path, capsys, tiny_report):
