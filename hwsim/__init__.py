@@ -6,10 +6,16 @@ Knows nothing of SLAM. Public API::
     from hwsim import spice            # the same neuron in ngspice
     from hwsim import Crossbar, CrossbarConfig, energy_report, load_profile
     from hwsim import rtl              # cycle-accurate models of rtl_models/ (RouterModel, ...)
+    from hwsim import kernels          # the compiled integrators and crossbar kernels (numba)
+    from hwsim import fmu              # the neuron as an FMI unit (population_factory, FMU_METHODS)
+    from hwsim import support          # errors, checks, atomic output, guards, CLI helpers
+
+Modules not named here (``hwsim.io``, ``hwsim.guard``, ...) are the implementation behind
+these names; other packages import from ``hwsim`` or ``hwsim.support``, not from them.
 """
 
-from .crossbar import Crossbar, CrossbarConfig
-from .energy import energy_report, load_profile
+from .crossbar import Crossbar, CrossbarConfig, gaussian_kernel_3d, wraparound_weight_matrix
+from .energy import Profile, RunCounters, counters_from_dict, energy_report, load_profile, network_counters, save_counters
 from .errors import MemslamError, ParameterError, SpiceError, StimulusError
 from .neuron import MLIFPopulation, NeuronTrace, StepEnergy, simulate_neuron
 from .params import MemristorParams, NeuronParams, load_params, save_params
@@ -25,8 +31,15 @@ __all__ = [
     "simulate_neuron",
     "Crossbar",
     "CrossbarConfig",
+    "gaussian_kernel_3d",
+    "wraparound_weight_matrix",
     "energy_report",
     "load_profile",
+    "Profile",
+    "RunCounters",
+    "counters_from_dict",
+    "network_counters",
+    "save_counters",
     "load_params",
     "save_params",
     "MemslamError",
