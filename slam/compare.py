@@ -26,10 +26,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from hwsim.guard import check_output_folder
-from hwsim.io import atomic_dir
+from hwsim.support import atomic_dir, check_output_folder
 
 from .errors import InputError
+from .plots import Curve, plot_flights
 from .runs import flight_for, normalise_params, ratslam_config
 from .stats import PAPER_TABLE3, split_config
 
@@ -68,48 +68,11 @@ def table3(rows: list[Mapping[str, Any]]):
 
 
 def plot_compare(path, groundtruth_xyz_m, ekf_xyz_m, ratslam_xyz_m, title: str = "") -> Path:
-    """Ground truth (red), EKF (green dash-dot) and Rat-SLAM (blue dashed): 3-D, x-y, x-z."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from hwsim.io import atomic_path
-
-    curves = [(np.asarray(groundtruth_xyz_m, float), "r-", 1.6, "ground truth"),
-              (np.asarray(ekf_xyz_m, float), "g-.", 1.2, "EKF"),
-              (np.asarray(ratslam_xyz_m, float), "b--", 1.2, "Rat-SLAM")]
-    fig = plt.figure(figsize=(13, 4.2))
-    ax3 = fig.add_subplot(1, 3, 1, projection="3d")
-    for p, style, lw, label in curves:
-        ax3.plot(p[:, 0], p[:, 1], p[:, 2], style, lw=lw, label=label)
-    ax3.set_xlabel("x [m]")
-    ax3.set_ylabel("y [m]")
-    ax3.set_zlabel("z [m]")
-    ax3.set_title("(a) 3-D")
-    for k, (j, name) in enumerate([(1, "y"), (2, "z")]):
-        ax = fig.add_subplot(1, 3, 2 + k)
-        for p, style, lw, label in curves:
-            ax.plot(p[:, 0], p[:, j], style, lw=lw, label=label)
-        gt = curves[0][0]
-        ax.plot(gt[0, 0], gt[0, j], "ko", ms=4, label="launch")
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel(f"{name} [m]")
-        ax.set_title(f"({'bc'[k]}) x-{name}")
-        ax.grid(True, alpha=0.3)
-        if name == "y":
-            ax.set_aspect("equal", adjustable="datalim")
-    fig.axes[1].legend(loc="best", fontsize=8)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    out = Path(path)
-    try:
-        with atomic_path(out, suffix=".png") as tmp:
-            fig.savefig(tmp, dpi=110, metadata={"Software": None})
-    finally:
-        plt.close(fig)
-    return out
+    """Ground truth (red), EKF (green dash-dot) and Rat-SLAM (blue dashed): 3-D, x-y, x-z
+    (:func:`slam.plots.plot_flights`)."""
+    return plot_flights(path, [Curve(groundtruth_xyz_m, "r-", 1.6, "ground truth"),
+                               Curve(ekf_xyz_m, "g-.", 1.2, "EKF"),
+                               Curve(ratslam_xyz_m, "b--", 1.2, "Rat-SLAM")], title=title)
 
 
 def run_compare(trajectory: str, out=None, seed: int = 0, config: Mapping[str, Any] | None = None,
