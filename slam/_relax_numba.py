@@ -1,5 +1,5 @@
 """The relaxation of the experience map (eq. 31), compiled: the arithmetic of
-:meth:`slam.experience_map.ExperienceMap._relax_reference`, in the same order.
+:func:`slam.experience_map.relax_reference`, in the same order.
 
 Each iteration takes every link's residual from the positions at the iteration's start,
 p^a + R(yaw^a) delta p^ab - p^b and the wrapped yaw residual (docs/errata.md#eq-31), adds it
@@ -16,12 +16,14 @@ import math
 import numba as nb
 import numpy as np
 
+__all__ = ["relax_loops", "wrap_angle"]
+
 _PI = np.pi
 _TWO_PI = 2.0 * np.pi
 
 
 @nb.njit(nogil=True, cache=True, error_model="numpy", inline="always")
-def _wrap(x):
+def wrap_angle(x):
     """slam.geometry.wrap_angle_rad of one angle: (x + pi) % 2 pi - pi. Where x + pi is in
     [0, 2 pi) the remainder is x + pi itself (fmod is exact, and Python's and numpy's
     remainders add nothing for a positive dividend), so it is not computed there."""
@@ -55,7 +57,7 @@ def relax_loops(loops, a, b, dxyz, dyaw, gain, xyz, yaw):
             rx = xyz[j, 0] - (xyz[i, 0] + (c * dxyz[k, 0] - s * dxyz[k, 1]))
             ry = xyz[j, 1] - (xyz[i, 1] + (s * dxyz[k, 0] + c * dxyz[k, 1]))
             rz = xyz[j, 2] - (xyz[i, 2] + dxyz[k, 2])
-            r_yaw = _wrap(yaw[j] - (yaw[i] + dyaw[k]))
+            r_yaw = wrap_angle(yaw[j] - (yaw[i] + dyaw[k]))
             c_out[i, 0] += rx
             c_out[i, 1] += ry
             c_out[i, 2] += rz
@@ -67,4 +69,4 @@ def relax_loops(loops, a, b, dxyz, dyaw, gain, xyz, yaw):
         for i in range(n):
             for d in range(3):
                 xyz[i, d] += gain[i] * (c_out[i, d] - c_in[i, d])
-            yaw[i] = _wrap(yaw[i] + gain[i] * (y_out[i] - y_in[i]))
+            yaw[i] = wrap_angle(yaw[i] + gain[i] * (y_out[i] - y_in[i]))

@@ -42,14 +42,12 @@ from typing import Any, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
-from hwsim.errors import ParameterError
-from hwsim.io import atomic_write_text
-from hwsim.params import params_from_mapping
+from hwsim.support import ParameterError, atomic_write_text, params_from_mapping
 
 from .errors import InputError
 from .geometry import wrap_angle_rad
 
-__all__ = ["ExperienceMapParams", "ExpUpdate", "ExperienceMap", "torus_distance_cells", "wrap_angle_rad"]
+__all__ = ["ExperienceMapParams", "ExpUpdate", "ExperienceMap", "relax_reference", "torus_distance_cells", "wrap_angle_rad"]
 
 
 #: most relaxation iterations per update (eq. 31): 20 converge the paper's maps; 10,000
@@ -59,59 +57,34 @@ MAX_RELAXATION_LOOPS = 10_000
 
 @dataclass(frozen=True)
 class ExperienceMapParams:
-    """Experience map (paper Section 4, eqs. 27-31).
+    """Experience map (paper Section 4, eqs. 27-31); why each default: docs/design.md#tuned-settings.
 
     Attributes
     ----------
-    mu_p : weight of the pose-cell distance in S, per cell (eq. 28). 0.5: a match needs
-        the same view and the packets within 2 cells (2 m). With view injection off the
-        packets drift with the odometry, 1.0-2.2 m by the time T2 and T4 come home
-        (seeds 0-3), so OpenRatSLAM's one cell (mu_p = 1) never matched there; the down
-        view repeats every 4 m in the repetitive world (its ground tile), so 2 m, half
-        of that, is the most that still refuses the nearest look-alike place.
-    mu_v : weight of the view-cell difference in S (eq. 28).
-    s_max : an experience matches when S < s_max (eq. 28); with mu_v = s_max = 1 a match
-        needs the same view and P within s_max / mu_p cells (mu_p = 1: OpenRatSLAM's
-        one cell).
-    correction_rate : alpha of eq. (31).
-    relaxation_loops : relaxation iterations run after each update (eq. 31).
-    relaxation_max_link_updates : the most link updates (iterations x links) relaxation
-        makes in a frame, on average (:meth:`ExperienceMap.relax_bounded`): a map of more
-        links than this / relaxation_loops runs fewer iterations a frame, one of more links
-        than this one iteration every ceil(links / this) frames, so that relaxation's work
-        per frame does not grow with the map (docs/design.md#cost-of-a-frame). 100,000 is 20
-        iterations over 5,000 links, about 2 ms of CPU; every flight of the evaluation stays
-        under it (the 60-minute laps end with about 2,000 links), so it changes none of them.
-    normalise_by_links : divide each experience's correction by its number of links
-        (N_j + N_t). The simultaneous (vectorised) form of eq. (31) is gradient descent with
-        step alpha, which oscillates for alpha * 2 * (links of an experience) >= 2; divided
-        by the links it is stable for any alpha < 1, whatever the degree of the graph.
-        False applies eq. (31) literally.
-    anchor_first_experience : keep the first experience (the launch pose, known by
-        definition) fixed in relaxation; without an anchor the relaxed map keeps its shape
-        but turns and slides as a whole by the mean of the closure error, which an
-        unaligned RMSE (eq. 32) counts in full. False relaxes every experience, as
-        OpenRatSLAM does.
-    max_match_distance_m : an experience is a candidate only within this distance (m)
-        of the current estimate. Not in the paper: in a repetitive world with wrapping
-        pose cells, view and packet agree at places tens of metres apart (T1 closed 7
-        false loops without it, RMSE 24.7 m against 0.42 m for odometry). 2 m, half the
-        ground period of the repetitive world (4 m), for the reason of ``mu_p``: the
-        nearest look-alike place is a period away, so a gate of half of it refuses it
-        while the estimate stays within half a period of the truth, which the closures
-        keep it. A 12 m gate let the first 200 s of the laps flight (seed 0) close onto
-        look-alike places 8 m away (13 false closures, RMSE 1.67 m against 0.62 m for
-        odometry; with 2 m: none, 0.10 m). A return that the odometry puts more than 2 m
-        off closes no loop; the views' heading keeps the estimate better than the
-        odometry there (docs/design.md#view-calibration). ``inf`` is the paper.
-    min_loop_length_m : a match closes a loop only when the drone has flown at least this
-        far (odometric path length) since the matched experience was made; a match to a
-        more recent one is moving along the map (the odometry is kept, no link). Not in
-        the paper: from high up the down camera's view changes slowly, so a frame matches
-        the template of a place 1-2 m back on the same pass (T5 and T6, seed 0: 34 and
-        10 such "closures", RMSE 5.8 and 4.6 m against 0.6 and 1.0 m for odometry). A
-        loop shorter than the paper's shortest return (T4, 84 m) is no loop; 10 m is
-        four times the match gate. 0 is the paper.
+    mu_p : weight of the pose-cell distance in S (eq. 28), per cell, >= 0. 0.5: a match
+        needs the packets within s_max / mu_p = 2 cells (2 m), half the repetitive world's
+        4 m ground period, the most that still refuses the nearest look-alike place.
+    mu_v : weight of the view-cell difference |V_i - V_j| in S (eq. 28), >= 0; 1.
+    s_max : an experience matches when S < s_max (eq. 28), > 0. 1: with mu_v = 1 a match
+        needs the same view.
+    correction_rate : alpha of eq. (31), in (0, 1); 0.5 (stable with ``normalise_by_links``).
+    relaxation_loops : iterations of eq. (31) after each update, an integer in
+        [0, 10,000] (MAX_RELAXATION_LOOPS); 20 converge the paper's maps.
+    relaxation_max_link_updates : guard on a frame's cost: the most link updates
+        (iterations x links) a frame's relaxation makes on average (:meth:`ExperienceMap.relax_bounded`),
+        an integer >= 1; 100,000 (about 2 ms) is above every map of the evaluation (docs/design.md#cost-of-a-frame).
+    normalise_by_links : divide each experience's correction by its links (N_j + N_t): the
+        simultaneous eq. (31) is then stable for any alpha < 1. Ablation switch: False is
+        eq. (31) as printed, which oscillates once alpha x 2 x (links of an experience) >= 2.
+    anchor_first_experience : hold the first experience (the launch pose, known) fixed in
+        relaxation, so that the map cannot turn and slide as a whole, which an unaligned
+        RMSE (eq. 32) counts. Ablation switch: False relaxes every one, as OpenRatSLAM does.
+    max_match_distance_m : guard, not in the paper: only experiences within this distance
+        of the estimate are candidates, in m, > 0 (inf: the paper). 2 m, half the 4 m ground
+        period: a look-alike place is a period away (docs/design.md#tuned-settings).
+    min_loop_length_m : guard, not in the paper: a match closes a loop only after this much
+        odometric path since the matched experience, in m, >= 0 (0: the paper). 10 m: from
+        high up a frame re-matches the place just passed (docs/design.md#tuned-settings).
     """
 
     mu_p: float = 0.5
@@ -209,6 +182,13 @@ def _heading_offsets(heading_offset_rad, n: int) -> np.ndarray:
     return np.where(np.isnan(arr), 0.0, arr)
 
 
+def _grow(arr: np.ndarray, need: int) -> np.ndarray:
+    """``arr``, or a copy twice as long (the new rows uninitialised) when it holds fewer than ``need``."""
+    if need <= arr.shape[0]:
+        return arr
+    return np.concatenate([arr, np.empty_like(arr)])
+
+
 def torus_distance_cells(a: np.ndarray, b: np.ndarray, grid_shape_cells: Sequence[float]) -> np.ndarray:
     """Euclidean distance on the torus between centroids a (..., d) and b (..., d), in cells.
 
@@ -229,6 +209,27 @@ def _rotate_z(xyz: np.ndarray, yaw_rad: np.ndarray) -> np.ndarray:
     out[..., 1] = s * xyz[..., 0] + c * xyz[..., 1]
     out[..., 2] = xyz[..., 2]
     return out
+
+
+def relax_reference(loops: int, a: np.ndarray, b: np.ndarray, dxyz: np.ndarray, dyaw: np.ndarray,
+                    gain: np.ndarray, xyz: np.ndarray, yaw: np.ndarray) -> None:
+    """``loops`` simultaneous iterations of eq. (31) in numpy over links a -> b (displacements
+    dxyz in the frame of a, yaw changes dyaw), each experience moved by ``gain`` times its
+    sum, in place on xyz (n, 3) and yaw (n,): the plain form of :func:`slam._relax_numba.relax_loops`."""
+    n = yaw.size
+    for _ in range(loops):
+        # residual of each link: where the link puts its end minus where the end is
+        r_xyz = xyz[b] - (xyz[a] + _rotate_z(dxyz, yaw[a]))
+        r_yaw = wrap_angle_rad(yaw[b] - (yaw[a] + dyaw))
+        # scatter-add onto both ends of every link; bincount with weights does what
+        # np.add.at does, 1.5-1.8x faster at 1000-3000 experiences.
+        # eq. (31): outgoing links add p^j - p^i - dp^ij, incoming p^k + dp^ki - p^i
+        # (docs/errata.md#eq-31: the printed sign for incoming links is wrong)
+        c_xyz = np.stack([np.bincount(a, r_xyz[:, k], n) - np.bincount(b, r_xyz[:, k], n)
+                          for k in range(3)], axis=1)
+        c_yaw = np.bincount(a, r_yaw, n) - np.bincount(b, r_yaw, n)
+        xyz += gain[:, None] * c_xyz
+        yaw[:] = wrap_angle_rad(yaw + gain * c_yaw)
 
 
 class _GridIndex:
@@ -311,7 +312,7 @@ class ExperienceMap:
     spatial_index : find the candidates of a match (within ``max_match_distance_m`` of the
         estimate) in a grid of the experiences (:class:`_GridIndex`) instead of measuring the
         distance to every experience; the same candidates (tested), so the same map. False
-        is the plain search (:meth:`_candidates_reference`).
+        is the plain search: an implementation switch, kept for the tests.
     """
 
     def __init__(self, grid_shape_cells: Sequence[float], params: ExperienceMapParams = ExperienceMapParams(),
@@ -363,7 +364,19 @@ class ExperienceMap:
     # --- accessors ---------------------------------------------------------------------
     @property
     def n_experiences(self) -> int:
+        """Number of experiences in the map."""
         return self._n
+
+    @property
+    def n_links(self) -> int:
+        """Number of transitions (links) in the map."""
+        return self._m
+
+    @property
+    def index_rebins(self) -> int:
+        """How often the spatial index binned the experiences again where relaxation had
+        moved them (:class:`_GridIndex`); 0 without the index."""
+        return self._index.rebins if self._index is not None else 0
 
     @property
     def current_id(self) -> int:
@@ -389,10 +402,12 @@ class ExperienceMap:
 
     @property
     def view_ids(self) -> np.ndarray:
+        """View cell (template id) of each experience (n,), a copy."""
         return self._view[: self._n].copy()
 
     @property
     def pose_cell_centroids(self) -> np.ndarray:
+        """Pose-cell centroid of each experience (n, d) in cells, a copy."""
         return self._pc[: self._n].copy()
 
     @property
@@ -413,17 +428,11 @@ class ExperienceMap:
         return xyz, float(wrap_angle_rad(self._yaw[i] + self._acc_yaw))
 
     # --- growth ------------------------------------------------------------------------
-    @staticmethod
-    def _grow(arr: np.ndarray, need: int) -> np.ndarray:
-        if need <= arr.shape[0]:
-            return arr
-        return np.concatenate([arr, np.empty_like(arr)])
-
     def _add_experience(self, xyz: np.ndarray, yaw: float, pc: np.ndarray, view_id: int) -> int:
         n = self._n
-        self._xyz, self._yaw = self._grow(self._xyz, n + 1), self._grow(self._yaw, n + 1)
-        self._pc, self._view = self._grow(self._pc, n + 1), self._grow(self._view, n + 1)
-        self._path = self._grow(self._path, n + 1)
+        self._xyz, self._yaw = _grow(self._xyz, n + 1), _grow(self._yaw, n + 1)
+        self._pc, self._view = _grow(self._pc, n + 1), _grow(self._view, n + 1)
+        self._path = _grow(self._path, n + 1)
         self._xyz[n], self._yaw[n], self._pc[n], self._view[n] = xyz, wrap_angle_rad(yaw), pc, view_id
         self._path[n] = self._path_m
         self._n = n + 1
@@ -434,7 +443,7 @@ class ExperienceMap:
     def _add_link(self, i: int, j: int) -> None:
         m = self._m
         for name in ("_from", "_to", "_dxyz", "_dyaw"):
-            setattr(self, name, self._grow(getattr(self, name), m + 1))
+            setattr(self, name, _grow(getattr(self, name), m + 1))
         self._from[m], self._to[m] = i, j
         self._dxyz[m], self._dyaw[m] = self._acc_xyz, wrap_angle_rad(self._acc_yaw)   # eq. (29)
         self._m = m + 1
@@ -520,20 +529,7 @@ class ExperienceMap:
 
         p = self.params
         here, here_yaw = self.current_pose()
-        cand = self._candidates(here, view_id)
-        self.last_scored = int(cand.size)
-        best, best_score = -1, math.inf
-        if cand.size:
-            axes = self._place_axes if heading_free else slice(None)
-            dist = torus_distance_cells(self._pc[cand][:, axes], pc[None, axes], self.grid_shape_cells[axes])
-            # |V_i - V_j|: 1 for a view the frame does not match, else its graded distance
-            order = np.argsort(views, kind="stable")
-            pos = np.clip(np.searchsorted(views[order], self._view[cand]), 0, views.size - 1)
-            hit = views[order][pos] == self._view[cand]
-            vterm = np.where(hit, vdist[order][pos], 1.0)
-            score = p.mu_p * dist + p.mu_v * vterm                                           # eq. (28)
-            k = int(np.argmin(score))
-            best, best_score = int(cand[k]), float(score[k])
+        best, best_score = self._best_match(here, pc, views, vdist, heading_free)
         created = closure = False
         if best_score >= p.s_max:
             # eq. (30): p^i + delta p^ij (the new experience is e_j, docs/errata.md#eq-30)
@@ -545,23 +541,9 @@ class ExperienceMap:
             key = (min(best, self._current), max(best, self._current))
             loop_m = self._path_m - self._path[best]
             if key not in self._linked and loop_m >= p.min_loop_length_m:
-                i = self._current
                 seen = np.flatnonzero(views == self._view[best])
-                heading_offset_rad = float(offsets[seen[0]]) if seen.size else 0.0
-                if heading_free:
-                    # the link carries the map's heading difference plus the drift the view saw
-                    self._acc_yaw = float(wrap_angle_rad(self._yaw[best] - self._yaw[i] + heading_offset_rad))
-                    new_yaw = here_yaw - heading_offset_rad
-                else:
-                    new_yaw = float(self._yaw[best])
-                # and the map's height difference: a closure does not move heights
-                self._acc_xyz = np.array([self._acc_xyz[0], self._acc_xyz[1], self._xyz[best, 2] - self._xyz[i, 2]])
-                self._add_link(i, best)
-                self.loop_closures += 1
+                self._close_loop(best, here, here_yaw, heading_free, float(offsets[seen[0]]) if seen.size else 0.0)
                 closure = True
-                # the estimate snaps onto the experience in x and y, keeps its height
-                self._acc_xyz = np.array([0.0, 0.0, here[2] - self._xyz[best, 2]])
-                self._acc_yaw = float(wrap_angle_rad(new_yaw - self._yaw[best]))
             else:
                 # moving along a known link (hovering, turning on the spot), or back to a
                 # place of the last min_loop_length_m, keeps the odometry:
@@ -575,6 +557,45 @@ class ExperienceMap:
             self.relax_bounded(p.relaxation_loops)
         return ExpUpdate(self._current, created, closure, best_score)
 
+    def _best_match(self, here: np.ndarray, pc: np.ndarray, views: np.ndarray, vdist: np.ndarray,
+                    heading_free: bool) -> tuple[int, float]:
+        """The candidate (:meth:`_candidates`) of least S (eq. 28) and its S; (-1, inf) when
+        there is none."""
+        p = self.params
+        cand = self._candidates(here)
+        self.last_scored = int(cand.size)
+        if not cand.size:
+            return -1, math.inf
+        axes = self._place_axes if heading_free else slice(None)
+        dist = torus_distance_cells(self._pc[cand][:, axes], pc[None, axes], self.grid_shape_cells[axes])
+        # |V_i - V_j|: 1 for a view the frame does not match, else its graded distance
+        order = np.argsort(views, kind="stable")
+        pos = np.clip(np.searchsorted(views[order], self._view[cand]), 0, views.size - 1)
+        hit = views[order][pos] == self._view[cand]
+        vterm = np.where(hit, vdist[order][pos], 1.0)
+        score = p.mu_p * dist + p.mu_v * vterm                                           # eq. (28)
+        k = int(np.argmin(score))
+        return int(cand[k]), float(score[k])
+
+    def _close_loop(self, best: int, here: np.ndarray, here_yaw: float, heading_free: bool,
+                    heading_offset_rad: float) -> None:
+        """A loop closure from the current experience onto ``best``: the link (eq. 29), and
+        the estimate snapped onto ``best`` in x and y (heading: see :meth:`match`)."""
+        i = self._current
+        if heading_free:
+            # the link carries the map's heading difference plus the drift the view saw
+            self._acc_yaw = float(wrap_angle_rad(self._yaw[best] - self._yaw[i] + heading_offset_rad))
+            new_yaw = here_yaw - heading_offset_rad
+        else:
+            new_yaw = float(self._yaw[best])
+        # and the map's height difference: a closure does not move heights
+        self._acc_xyz = np.array([self._acc_xyz[0], self._acc_xyz[1], self._xyz[best, 2] - self._xyz[i, 2]])
+        self._add_link(i, best)
+        self.loop_closures += 1
+        # the estimate snaps onto the experience in x and y, keeps its height
+        self._acc_xyz = np.array([0.0, 0.0, here[2] - self._xyz[best, 2]])
+        self._acc_yaw = float(wrap_angle_rad(new_yaw - self._yaw[best]))
+
     def correct_heading(self, offset_rad: float, gain: float) -> None:
         """Turn the estimate's heading by -gain x offset (a familiar down view measured the
         heading error ``offset_rad`` relative to its template's, docs/design.md#heading-from-views)."""
@@ -582,26 +603,24 @@ class ExperienceMap:
             raise InputError(f"experience map: heading correction must be finite, got {offset_rad!r}, {gain!r}")
         self._acc_yaw -= gain * float(offset_rad)
 
-    def _candidates(self, here: np.ndarray, view_id: int) -> np.ndarray:
+    def _candidates(self, here: np.ndarray) -> np.ndarray:
         """Experiences that can match: within max_match_distance_m of the estimate, in
         increasing order. With the index, only the experiences of the grid cells near the
-        estimate are measured (:class:`_GridIndex`); the same test on the same positions
-        as :meth:`_candidates_reference`, so the same candidates."""
-        if self._index is None:
-            return self._candidates_reference(here, view_id)
-        near = self._index.near(here)
-        self.last_examined = int(near.size)
-        d = np.linalg.norm(self._xyz[near] - here[None, :], axis=1)
-        return near[d <= self.params.max_match_distance_m]
-
-    def _candidates_reference(self, here: np.ndarray, view_id: int) -> np.ndarray:
-        """The plain search of :meth:`_candidates`: the distance to every experience."""
+        estimate are measured (:class:`_GridIndex`); without it (``spatial_index=False``,
+        the plain search) every experience; the same test on the same positions, so the
+        same candidates."""
+        gate = self.params.max_match_distance_m
+        if self._index is not None:
+            near = self._index.near(here)
+            self.last_examined = int(near.size)
+            d = np.linalg.norm(self._xyz[near] - here[None, :], axis=1)
+            return near[d <= gate]
         n = self._n
         self.last_examined = n
-        if not math.isfinite(self.params.max_match_distance_m):
+        if not math.isfinite(gate):
             return np.arange(n)
         d = np.linalg.norm(self._xyz[:n] - here[None, :], axis=1)
-        return np.flatnonzero(d <= self.params.max_match_distance_m)
+        return np.flatnonzero(d <= gate)
 
     def relax_bounded(self, loops: int) -> None:
         """A frame's relaxation at a bounded rate, ``relaxation_max_link_updates`` link
@@ -628,7 +647,7 @@ class ExperienceMap:
         """Run ``loops`` simultaneous iterations of eq. (31) over every link, both ends.
 
         Compiled (:func:`slam._relax_numba.relax_loops`); ``reference`` runs the numpy form
-        (:meth:`_relax_reference`), which gives the same map bit for bit (tested)."""
+        (:func:`relax_reference`), which gives the same map bit for bit (tested)."""
         m, n = self._m, self._n
         if m == 0 or loops <= 0:
             return
@@ -643,33 +662,13 @@ class ExperienceMap:
             gain[0] = 0.0
         xyz, yaw = self._xyz[:n], self._yaw[:n]
         if reference:
-            self._relax_reference(loops, gain)
+            relax_reference(int(loops), a, b, self._dxyz[:m], self._dyaw[:m], gain, xyz, yaw)
         else:
             from ._relax_numba import relax_loops
 
             relax_loops(int(loops), a, b, self._dxyz[:m], self._dyaw[:m], gain, xyz, yaw)
         if self._index is not None:
             self._index.moved(xyz)
-
-    def _relax_reference(self, loops: int, gain: np.ndarray) -> None:
-        """eq. (31) in numpy: the plain form of :meth:`relax`."""
-        m, n = self._m, self._n
-        a, b = self._from[:m], self._to[:m]
-        dxyz, dyaw = self._dxyz[:m], self._dyaw[:m]
-        xyz, yaw = self._xyz[:n], self._yaw[:n]
-        for _ in range(loops):
-            # residual of each link: where the link puts its end minus where the end is
-            r_xyz = xyz[b] - (xyz[a] + _rotate_z(dxyz, yaw[a]))
-            r_yaw = wrap_angle_rad(yaw[b] - (yaw[a] + dyaw))
-            # scatter-add onto both ends of every link; bincount with weights does what
-            # np.add.at does, 1.5-1.8x faster at 1000-3000 experiences.
-            # eq. (31): outgoing links add p^j - p^i - dp^ij, incoming p^k + dp^ki - p^i
-            # (docs/errata.md#eq-31: the printed sign for incoming links is wrong)
-            c_xyz = np.stack([np.bincount(a, r_xyz[:, k], n) - np.bincount(b, r_xyz[:, k], n)
-                              for k in range(3)], axis=1)
-            c_yaw = np.bincount(a, r_yaw, n) - np.bincount(b, r_yaw, n)
-            xyz += gain[:, None] * c_xyz
-            yaw[:] = wrap_angle_rad(yaw + gain * c_yaw)
 
     # --- output ------------------------------------------------------------------------
     def to_csv(self, path) -> Any:

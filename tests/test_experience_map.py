@@ -7,8 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from hwsim.errors import MemslamError, ParameterError
-from hwsim.params import params_from_mapping
+from hwsim.support import MemslamError, ParameterError, params_from_mapping
 from slam.experience_map import ExperienceMap, ExperienceMapParams, torus_distance_cells, wrap_angle_rad
 
 GRID = (30, 30, 30, 36)
@@ -251,7 +250,7 @@ def test_unknown_key_and_bad_inputs():
 
 
 def test_params_round_trip_through_toml(tmp_path):
-    from hwsim.params import load_params, save_params
+    from hwsim import load_params, save_params
 
     p = ExperienceMapParams(mu_p=0.5, s_max=2.0, relaxation_loops=7, normalise_by_links=False)
     assert load_params(ExperienceMapParams, save_params(p, tmp_path / "c.toml", "experience_map"),
@@ -609,7 +608,7 @@ def test_indexed_search_gives_the_map_of_the_plain_search(gate, heading_free):
     idx, plain = np.array(examined).T
     assert idx.max() < plain[-1] and plain[-1] == maps[1].n_experiences
     if gate == 0.6:
-        assert maps[0]._index.rebins > 0
+        assert maps[0].index_rebins > 0
 
 
 def test_search_work_does_not_grow_with_the_experiences_elsewhere():
@@ -644,7 +643,7 @@ def test_search_work_does_not_grow_with_the_experiences_elsewhere():
 
 @pytest.mark.parametrize("normalise,anchor", [(True, True), (False, False), (True, False)])
 def test_compiled_relaxation_equals_the_numpy_form(normalise, anchor, monkeypatch):
-    """slam._relax_numba against ExperienceMap._relax_reference (eq. 31 in numpy): laps whose
+    """slam._relax_numba against slam.experience_map.relax_reference (eq. 31 in numpy): laps whose
     closures relax the map every frame, and 500 more iterations at the end: the same
     outcomes, positions and headings, bit for bit (the same operations in the same order);
     the literal eq. (31) (not normalised) with a small rate, which it needs to stay stable."""
@@ -664,17 +663,17 @@ def test_compiled_relaxation_equals_the_numpy_form(normalise, anchor, monkeypatc
 
 
 def test_compiled_wrap_equals_wrap_angle_rad():
-    """slam._relax_numba._wrap skips the remainder where x + pi is in [0, 2 pi): the same
+    """slam._relax_numba.wrap_angle skips the remainder where x + pi is in [0, 2 pi): the same
     angles as slam.geometry.wrap_angle_rad, bit for bit, at the ends of the range and beyond."""
     import numba as nb
 
-    from slam._relax_numba import _wrap
+    from slam._relax_numba import wrap_angle
 
     @nb.njit
     def wrap_all(x):
         out = np.empty_like(x)
         for i in range(x.size):
-            out[i] = _wrap(x[i])
+            out[i] = wrap_angle(x[i])
         return out
 
     pi = math.pi
@@ -757,7 +756,7 @@ def test_relaxation_runs_at_a_bounded_rate():
     work = []
     for a, b in zip(_laps(under), _laps(unbounded)):
         assert a == b
-        work.append((under.last_link_updates, under._m, under.loop_closures))
+        work.append((under.last_link_updates, under.n_links, under.loop_closures))
     assert np.array_equal(under.positions_xyz_m, unbounded.positions_xyz_m)
     work = np.array(work)
     relaxed = work[:, 2] > 0
@@ -768,7 +767,7 @@ def test_relaxation_runs_at_a_bounded_rate():
     updates, links = [], []
     for _ in _laps(bounded):
         updates.append(bounded.last_link_updates)
-        links.append(bounded._m)
+        links.append(bounded.n_links)
     updates, links = np.array(updates), np.array(links)
     assert links[-1] > 5 * budget and bounded.loop_closures >= 5
     assert set(np.unique(updates[links > budget])) <= {0} | set(links[links > budget].tolist())
@@ -780,7 +779,7 @@ def test_relaxation_runs_at_a_bounded_rate():
     fixed = ExperienceMap(GRID, ExperienceMapParams(relaxation_loops=0), heading_axis=3)
     for _ in _laps(fixed, n_laps=2):
         pass
-    m, before = fixed._m, fixed.positions_xyz_m
+    m, before = fixed.n_links, fixed.positions_xyz_m
     slow = copy.deepcopy(fixed)
     slow.params = ExperienceMapParams(relaxation_max_link_updates=(m + 1) // 2)   # every 2nd frame
     for _ in range(2 * 300):
