@@ -2,8 +2,9 @@
 
     .venv/bin/python benchmarks/check_doc_anchors.py [--root DIR] [--quiet]
 
-The code cites its notes as ``docs/<file>.md#<anchor>`` (also ``design.md#<anchor>`` and
-``errata.md#<anchor>`` without the folder, and ``../docs/...`` from a sub-folder's README),
+The code cites its notes as ``docs/<file>.md#<anchor>`` for the pages of DOC_NAMES (design,
+errata, commands, measurements; also ``design.md#<anchor>`` without the folder, and
+``../docs/...`` from a sub-folder's README),
 in comments, docstrings and markdown. This script lists every such citation with its
 file and line, computes the anchors that docs/*.md define (the GitHub slug of every
 heading: lowercase, punctuation dropped, spaces to '-', a repeated slug numbered -1, -2,
@@ -24,7 +25,7 @@ import sys
 from pathlib import Path
 from typing import NamedTuple
 
-DOC_NAMES = ("design", "errata")
+DOC_NAMES = ("design", "errata", "commands", "measurements")
 # folders that hold no source of the repository (tools' caches, environments, VCS)
 SKIP_DIRS = {".git", ".venv", "venv", "__pycache__", ".pytest_cache", ".hypothesis", "node_modules",
              "build", "dist", ".mypy_cache", ".ruff_cache", ".tox", "out"}
@@ -118,7 +119,7 @@ def _text_files(root: Path):
 
 
 def find_citations(root: Path) -> list[Citation]:
-    """Every citation of docs/design.md and docs/errata.md under ``root``, in file order."""
+    """Every citation of the docs/*.md pages of DOC_NAMES under ``root``, in file order."""
     out: list[Citation] = []
     for p, text in _text_files(root):
         rel = p.relative_to(root).as_posix()
