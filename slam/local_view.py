@@ -19,18 +19,8 @@ the image turned by the estimated heading (:func:`ring_patch`). Eq. (13) then ma
 by the mean absolute difference over the whole patch, at circular shifts of up to
 ``bearing_shift_range`` bearings (:func:`match_ring_patch`): the shifts absorb the error
 of the estimated heading, as the column shifts absorb a small rotation of the front
-camera. Why: the front camera sees a place again only when the drone faces the way it
-faced before, and the paper's flights come home facing elsewhere (T4 lands facing -y
-after leaving facing +x, T2 40 degrees off; the launch seen again differs from the
-launch templates by 0.031-0.062 on T4, twice the threshold); its column profiles also
-do not separate places in the repetitive world (T4, seed 0: of the 257 frames that
-matched a template made 3 s or more earlier, 2 were within 2 m of where it was made;
-median 20 m). The ground under the drone is the same whichever way it faces: on the
-return of T2 and T4 ring patches of the launch place differ from its templates by
-0.016-0.020 (median), and at the 4 m cruise height places 1-2.5 m apart differ by
-0.027 or more. The ground texture repeats every 4 m (the world's ground tile), so the
-view alone cannot tell a place from one a tile away; the experience map's packet
-distance and distance gate do.
+camera. Why the down camera, and how its thresholds were chosen:
+docs/design.md#down-camera-views.
 
 References
 ----------
@@ -46,8 +36,7 @@ from typing import Any, Mapping, NamedTuple
 
 import numpy as np
 
-from hwsim.errors import ParameterError
-from hwsim.params import params_from_mapping
+from hwsim.support import ParameterError, params_from_mapping
 
 from .errors import InputError
 from .world import DOWN_CAMERA, CameraParams
@@ -64,51 +53,45 @@ MAX_TEMPLATE_SIZE = 4096
 
 @dataclass(frozen=True)
 class LocalViewParams:
-    """Local view cells (paper Section 4, eq. 13).
+    """Local view cells (paper Section 4, eq. 13); the down camera: docs/design.md#down-camera-views.
 
     Attributes
     ----------
-    profile_width_px : columns of a template (the image is area-averaged down to this).
-    shift_range_px : largest shift tried, in template columns, each way (eq. 13's s).
-    new_template_threshold : mean absolute difference above which a new template is made,
-        in units of the normalised profile (whose mean is ``profile_mean``); 0.015 gives
-        one template per ~1.5 s on T4 (seed 0), where frames 1 m apart differ by ~0.008.
-    profile_mean : mean the profile is scaled to (0 keeps intensity / 255 unscaled).
-    row_start_frac, row_stop_frac : band of image rows used, as fractions of the height.
-    activity_peak : view-cell activity of the cell of the current frame.
-    activity_decay : factor applied to every other cell's activity each frame (0: one-hot).
-    camera : which camera makes the templates: "front" (column profiles), "down" (ring
-        patches of the downward camera; a flight without down frames is an error) or
-        "auto" (down when the flight recorded the downward camera, else front).
-    ring_count, bearing_count : rings and bearings of a down template (rows x columns).
-    heading_height_tolerance : a down view gives heading only against a template seen from
-        a height within this fraction of the present one.
-    heading_max_difference : ... and only from a match this close (eq. 13's f).
-    heading_min_rise : ... whose difference rises by at least this fraction of itself one
+    profile_width_px : front templates: columns of a profile (the image area-averaged down
+        to them), an integer in [2, 4096].
+    shift_range_px : front templates: the largest shift tried each way (eq. 13's s), in
+        template columns, in [0, profile_width_px // 2] (half the profile must overlap).
+    new_template_threshold : front templates: the difference (eq. 13's f, in units of the
+        normalised profile) above which a frame makes a new template, > 0; 0.015, about a
+        template a second and a half on T4.
+    profile_mean : the mean a template is scaled to, so that a change of brightness makes
+        no new place, >= 0 (0: intensity / 255 unscaled).
+    row_start_frac, row_stop_frac : front templates: the band of image rows used, as
+        fractions of the height, 0 <= start < stop <= 1; the whole image.
+    activity_peak : view-cell activity V of the frame's cell, > 0.
+    activity_decay : factor on every other cell's activity each frame, in [0, 1); 0: one-hot.
+    camera : the camera that makes templates: "front" (column profiles), "down" (ring
+        patches; a flight without down frames is an error) or "auto" (down when the flight
+        recorded it: the ground looks the same whichever way the drone faces).
+    ring_count, bearing_count : rings (>= 1) and bearings (>= 4) of a down template,
+        integers; 8 x 72, bearings of 5 degrees.
+    ring_radius_frac : radius of the outer ring, a fraction of half the image height, in
+        (0, 1]; 0.85 keeps the disc in the image at 4 m, the nadir 13 px behind its centre.
+    ring_samples : samples per cell along each of radius and bearing (area average), >= 1.
+    bearing_shift_range : down templates: the largest circular shift tried each way (eq.
+        13's s), in bearings, in [0, bearing_count // 2]; 6 (30 degrees) is far more than
+        the gyroscope's heading error over a flight (docs/design.md#heading-from-views).
+    down_template_threshold : ``new_template_threshold`` of down templates, > 0; 0.022 lies
+        above a place seen again and below places 1-2.5 m apart at the 4 m cruise height
+        (docs/design.md#down-camera-views).
+    heading_height_tolerance : guard: a down view measures heading only against a template
+        seen from a height within this fraction of the present one (docs/design.md#heading-from-views).
+    heading_max_difference : guard: ... and only from a match this close (eq. 13's f).
+    heading_min_rise : guard: ... whose f rises by at least this fraction of itself one
         bearing either side of the best shift (a flat curve has no bearing).
-    ring_radius_frac : radius of the outer ring, as a fraction of half the image height;
-        0.85 keeps the disc inside the image at 4 m, where the body's nadir is 13 px
-        behind the image centre (the camera sits 0.4 m ahead of the body).
-    ring_samples : samples per cell along each of radius and bearing (area average).
-    bearing_shift_range : largest circular shift tried, in bearings, each way (eq. 13's s
-        for down templates); 6 of 72 is 30 degrees, far more than the heading error of
-        the gyroscope over a flight (3.4 degrees at the end of T4, seed 0).
-    match_threshold_ratio : a template is one of a familiar view's matches
-        (:attr:`ViewResult.matches`) for the experience map when its difference is within
-        this many times the threshold (the best must still be within the threshold
-        itself; a view injects only through those within it, ``close_matches``: at 1.5
-        they took places 1-2 m back on the first lap of the laps flight and dragged the
-        packet 1.6 m behind). A place seen
-        again matches the template it was mapped with only as well as the templates
-        spaced one threshold apart allow: 1.0 left the experience of the place out of the
-        matches on a fifth of the frames of the laps flight's later laps (seed 0, 75-150
-        s), and each such frame made a new experience (docs/design.md#look-alike-views).
-    down_template_threshold : like ``new_template_threshold``, for down templates. 0.022:
-        on the return of T2 and T4 (seeds 0 and 1, above 1.5 m) the launch place seen
-        again differs from its templates by 0.016-0.020 (median), while places 1-2.5 m
-        apart differ by 0.027 or more at their 4 m cruise height. From higher up the view
-        changes more slowly (T6 at 8 m: 0.017 for 1-2.5 m); there the experience map's
-        packet distance and gate tell the places apart.
+    match_threshold_ratio : a template is one of a familiar view's matches for the map
+        (:attr:`ViewResult.matches`) within this many times the threshold, >= 1; 1.5: at 1
+        a place's own template often fell out of its matches (docs/design.md#look-alike-views).
     """
 
     profile_width_px: int = 60
@@ -274,13 +257,7 @@ def intensity_profile(image: np.ndarray, params: LocalViewParams = LocalViewPara
     # image by a whole number of bins shifts the profile exactly
     edges = np.round(np.linspace(0.0, w, params.profile_width_px + 1)).astype(np.intp)
     sums = np.add.reduceat(columns, edges[:-1])
-    profile = sums / np.diff(edges)
-    if params.profile_mean > 0:
-        mean = profile.mean()
-        # a black frame has no shape to normalise; keep it as it is (all zero)
-        if mean > 0:
-            profile *= params.profile_mean / mean
-    return profile
+    return _normalised(sums / np.diff(edges), params.profile_mean)
 
 
 def _shift_windows(width: int, shift_range: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -310,19 +287,38 @@ def match_profile(profile: np.ndarray, templates: np.ndarray, shift_range_px: in
     return mad[np.arange(n), best], shifts[best]
 
 
-def nadir_centred(height_m: float, image_shape: tuple[int, int], camera: CameraParams = DOWN_CAMERA,
-                  params: LocalViewParams = LocalViewParams()) -> bool:
-    """Whether the rings of :func:`ring_patch` are centred on the body's nadir at this height
-    (below it the nadir leaves the disc's reach and the centre stops at the border: the
-    patch then turns about the wrong point, and its bearing shift is no heading)."""
+def _nadir_px(height_m: float, image_shape: tuple[int, int], camera: CameraParams,
+              params: LocalViewParams) -> tuple[float, float, float]:
+    """Where the body's nadir lies in a down image, (u, v) = (c_x + f m_y / h, c_y + f m_x / h)
+    for a camera mounted at (m_x, m_y, m_z) at height h = height_m + m_z (f the focal length
+    in px), and the radius of the outer ring: (u, v, rho_max) in px."""
     h_px, w_px = image_shape
     f = 0.5 * w_px / math.tan(math.radians(camera.hfov_deg) / 2.0)
     cx, cy = (w_px - 1) / 2.0, (h_px - 1) / 2.0
     mx, my, mz = camera.mount_xyz_m
     height = max(height_m + mz, 1e-3)
     rho_max = params.ring_radius_frac * min(cx, cy)
-    u, v = cx + f * my / height, cy + f * mx / height
+    return cx + f * my / height, cy + f * mx / height, rho_max
+
+
+def nadir_centred(height_m: float, image_shape: tuple[int, int], camera: CameraParams = DOWN_CAMERA,
+                  params: LocalViewParams = LocalViewParams()) -> bool:
+    """Whether the rings of :func:`ring_patch` are centred on the body's nadir at this height
+    (below it the nadir leaves the disc's reach and the centre stops at the border: the
+    patch then turns about the wrong point, and its bearing shift is no heading)."""
+    h_px, w_px = image_shape
+    u, v, rho_max = _nadir_px(height_m, image_shape, camera, params)
     return bool(rho_max <= u <= w_px - 1 - rho_max and rho_max <= v <= h_px - 1 - rho_max)
+
+
+def _normalised(template: np.ndarray, profile_mean: float) -> np.ndarray:
+    """``template`` scaled in place to mean ``profile_mean`` (not if 0, nor a black frame:
+    it has no shape to normalise)."""
+    if profile_mean > 0:
+        mean = template.mean()
+        if mean > 0:
+            template *= profile_mean / mean
+    return template
 
 
 def ring_patch(image: np.ndarray, yaw_rad: float, height_m: float, camera: CameraParams = DOWN_CAMERA,
@@ -345,13 +341,9 @@ def ring_patch(image: np.ndarray, yaw_rad: float, height_m: float, camera: Camer
         raise InputError(f"local view: estimated heading and height must be finite, got {yaw_rad!r}, {height_m!r}")
     h_px, w_px = img.shape
     p = params
-    f = 0.5 * w_px / math.tan(math.radians(camera.hfov_deg) / 2.0)
-    cx, cy = (w_px - 1) / 2.0, (h_px - 1) / 2.0
-    mx, my, mz = camera.mount_xyz_m
-    height = max(height_m + mz, 1e-3)
-    rho_max = p.ring_radius_frac * min(cx, cy)
-    u0 = min(max(cx + f * my / height, rho_max), w_px - 1 - rho_max)
-    v0 = min(max(cy + f * mx / height, rho_max), h_px - 1 - rho_max)
+    u_nadir, v_nadir, rho_max = _nadir_px(height_m, img.shape, camera, p)
+    u0 = min(max(u_nadir, rho_max), w_px - 1 - rho_max)
+    v0 = min(max(v_nadir, rho_max), h_px - 1 - rho_max)
     k = p.ring_samples
     rho = (np.arange(p.ring_count * k) + 0.5) * (rho_max / (p.ring_count * k))
     body = (np.arange(p.bearing_count * k) + 0.5) * (2.0 * math.pi / (p.bearing_count * k)) - yaw_rad
@@ -365,12 +357,7 @@ def ring_patch(image: np.ndarray, yaw_rad: float, height_m: float, camera: Camer
     g = img.astype(np.float64) / 255.0
     samples = ((1 - fv) * ((1 - fu) * g[vi, ui] + fu * g[vi, ui1])
                + fv * ((1 - fu) * g[vi1, ui] + fu * g[vi1, ui1]))
-    patch = samples.reshape(p.ring_count, k, p.bearing_count, k).mean(axis=(1, 3))
-    if p.profile_mean > 0:
-        mean = patch.mean()
-        if mean > 0:
-            patch *= p.profile_mean / mean
-    return patch
+    return _normalised(samples.reshape(p.ring_count, k, p.bearing_count, k).mean(axis=(1, 3)), p.profile_mean)
 
 
 def match_ring_patch(patch: np.ndarray, templates: np.ndarray, shift_range: int, with_curve: bool = False):
@@ -420,7 +407,7 @@ class LocalView:
         self.params = params
         self.down_camera = down_camera
         # down views: compare only the templates that the rings' sorted values do not rule out
-        # (:meth:`_match_down`); False compares every template (the same result, tested)
+        # (:meth:`match_down`); False compares every template (the same result, tested)
         self.prune = bool(prune)
         size = params.ring_count * params.bearing_count if down_camera is not None else params.profile_width_px
         self._templates = np.empty((16, size), dtype=np.float64)
@@ -451,7 +438,26 @@ class LocalView:
         """View-cell activity V (n_templates,), a copy."""
         return self._activity[: self._n].copy()
 
-    def _append(self, profile: np.ndarray, height_m: float = math.nan, reference: bool = True) -> int:
+    @property
+    def template_heights_m(self) -> np.ndarray:
+        """The height each template was seen from (n_templates,), in m (NaN for front
+        templates), a copy."""
+        return self._height[: self._n].copy()
+
+    @property
+    def learnt_as_new(self) -> np.ndarray:
+        """Whether each template was learnt as new (True) or by :meth:`learn_last` (False: a
+        heading reference of last resort, docs/design.md#views-of-this-place), a copy."""
+        return self._reference[: self._n].copy()
+
+    def add_template(self, template: np.ndarray, height_m: float = math.nan, learnt_as_new: bool = True) -> int:
+        """Store ``template`` (a profile, or a flattened ring patch) as a new view cell, seen
+        from ``height_m``; returns its id. :meth:`observe`, :meth:`observe_down` and
+        :meth:`learn_last` store theirs this way."""
+        size = self._templates.shape[1]
+        profile = np.asarray(template, dtype=np.float64).reshape(-1)
+        if profile.size != size or not np.all(np.isfinite(profile)):
+            raise InputError(f"local view: a template is {size} finite values, got shape {np.shape(template)}")
         if self._n == self._templates.shape[0]:
             # double the capacity: amortised O(1) growth without per-template objects
             self._templates = np.concatenate([self._templates, np.empty_like(self._templates)])
@@ -465,7 +471,7 @@ class LocalView:
             self._sorted[self._n] = np.sort(profile.reshape(p.ring_count, p.bearing_count), axis=1).ravel()
         self._activity[self._n] = 0.0
         self._height[self._n] = height_m
-        self._reference[self._n] = reference
+        self._reference[self._n] = bool(learnt_as_new)
         self._n += 1
         return self._n - 1
 
@@ -492,7 +498,7 @@ class LocalView:
             raise InputError("local view: this view takes front frames (observe); give down_camera")
         patch = ring_patch(image, yaw_rad, height_m, self.down_camera, p)
         self._last = (patch.ravel(), float(height_m))
-        diffs, shifts, curves = self._match_down(patch, p.match_threshold_ratio * p.down_template_threshold)
+        diffs, shifts, curves = self.match_down(patch, p.match_threshold_ratio * p.down_template_threshold)
         view = self._decide(patch.ravel(), diffs, shifts, p.down_template_threshold, height_m)
         if view.is_new:
             return view
@@ -529,7 +535,7 @@ class LocalView:
             raise InputError("local view: learn_last needs an observed frame")
         template, height_m = self._last
         self._last = None   # a frame is learnt once
-        k = self._append(template, height_m, reference=False)
+        k = self.add_template(template, height_m, learnt_as_new=False)
         act = self._activity[: self._n]
         act[k] = self.params.activity_peak
         return ViewResult(k, True, view.difference, 0, act.copy(), view.heading_offset_rad, view.heading_measured,
@@ -562,7 +568,7 @@ class LocalView:
     #: rounding is far below it
     PRUNE_MARGIN = 1e-9
 
-    def _match_down(self, patch: np.ndarray, threshold: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def match_down(self, patch: np.ndarray, threshold: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """eq. (13) for a down patch against the templates: (differences, shifts, curves) per
         template, as :func:`match_ring_patch` gives them for every template that can be the
         best or lie within ``threshold`` (a match, :attr:`ViewResult.matches`); the others get
@@ -608,7 +614,7 @@ class LocalView:
         is_new = not difference <= threshold
         limit = p.match_threshold_ratio * threshold
         if is_new:
-            k, shift = self._append(template, height_m), 0
+            k, shift = self.add_template(template, height_m), 0
             matches = np.array([k], dtype=np.int64)
         else:
             matches = np.flatnonzero(diffs <= limit)

@@ -7,8 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from hwsim.errors import MemslamError, ParameterError
-from hwsim.params import params_from_mapping
+from hwsim.support import MemslamError, ParameterError, params_from_mapping
 from slam.errors import InputError
 from slam.local_view import (LocalView, LocalViewParams, intensity_profile, match_profile, match_ring_patch,
                              ring_patch)
@@ -160,7 +159,7 @@ def test_t4_launch_area_at_the_end():
 
 
 def test_params_round_trip_through_toml(tmp_path):
-    from hwsim.params import load_params, save_params
+    from hwsim import load_params, save_params
 
     p = LocalViewParams(profile_width_px=80, shift_range_px=6, new_template_threshold=0.02, activity_decay=0.9)
     assert load_params(LocalViewParams, save_params(p, tmp_path / "c.toml", "local_view"), "local_view") == p
@@ -338,7 +337,7 @@ def test_heading_height_tolerance_refuses_a_template_seen_from_elsewhere(ground)
 
 
 def test_pruned_down_match_equals_the_full_comparison(ground):
-    """LocalView._match_down rules out the templates whose sorted-ring bound exceeds the best
+    """LocalView.match_down rules out the templates whose sorted-ring bound exceeds the best
     difference found: along a flight over the repetitive world (a look-alike place every
     4 m, so many templates are close), with exact copies of templates among them (ties: the
     lowest index wins in both), each frame's view (template, new or not, difference, shift,
@@ -364,16 +363,16 @@ def test_pruned_down_match_equals_the_full_comparison(ground):
         if k == 80:   # copies of the first templates: ties of every difference with them
             for v in views:
                 for j in range(4):
-                    v._append(v.templates[j].copy(), v._height[j])
+                    v.add_template(v.templates[j].copy(), v.template_heights_m[j])
         if views[0].n_templates >= LocalView.PRUNE_MIN_TEMPLATES:
             patch = ring_patch(img, yaw + 0.01, 4.0, DOWN_CAMERA, p)
-            d_full = views[1]._match_down(patch)[0]
+            d_full = views[1].match_down(patch)[0]
             for threshold in (0.0, p.down_template_threshold):
-                d_pruned = views[0]._match_down(patch, threshold)[0]
+                d_pruned = views[0].match_down(patch, threshold)[0]
                 kept = np.isfinite(d_pruned)
                 assert np.array_equal(d_pruned[kept], d_full[kept])
                 assert np.all(d_full[~kept] > max(d_full.min(), threshold))
-            views[0]._match_down(patch)
+            views[0].match_down(patch)
             scored += views[0].last_scored
             total += views[0].n_templates
     assert views[0].n_templates > 40 and scored < 0.8 * total   # measured: 74 %
@@ -479,8 +478,13 @@ def test_a_template_learnt_here_measures_the_heading_where_no_other_does(ground)
         assert seen.heading_measured and not seen.is_new
         if learn:
             lv.learn_last(seen)
-        lv._height[0] = 2.0 * z
-        views[learn] = lv.observe_down(turned, 0.0, z)
+        heights = lv.template_heights_m
+        heights[0] = 2.0 * z   # the same templates, the first recorded as seen from 2x the height
+        relearnt = LocalView(LocalViewParams(), DOWN_CAMERA)
+        for template, height, as_new in zip(lv.templates, heights, lv.learnt_as_new):
+            relearnt.add_template(template, height, learnt_as_new=as_new)
+        assert np.array_equal(relearnt.learnt_as_new, [True, False] if learn else [True])
+        views[learn] = relearnt.observe_down(turned, 0.0, z)
     again = views[True]
     assert list(again.matches[:2]) == [1, 0] and math.isnan(again.match_offsets_rad[1])
     assert again.heading_measured and again.heading_offset_rad == again.match_offsets_rad[0]
@@ -551,3 +555,16 @@ def test_the_heading_measurement_noise_is_the_documented_one():
     assert e.size >= 40
     assert abs(e.std(ddof=1) / sd - 1.0) < 0.35
     assert abs(e.mean()) < 3.0 * e.std(ddof=1) / math.sqrt(e.size)
+
+
+def test_add_template_refuses_a_template_of_another_size():
+    """LocalView.add_template stores a template of the view's kind only (profile_width_px
+    values, or ring_count x bearing_count for down views), finite, with its height."""
+    lv = LocalView(LocalViewParams(), DOWN_CAMERA)
+    p = lv.params
+    assert lv.add_template(np.full(p.ring_count * p.bearing_count, 0.4), 3.0) == 0
+    assert list(lv.template_heights_m) == [3.0] and list(lv.learnt_as_new) == [True]
+    for bad in (np.zeros(5), np.full(p.ring_count * p.bearing_count, np.nan)):
+        with pytest.raises(InputError, match="template"):
+            lv.add_template(bad, 3.0)
+    assert lv.n_templates == 1
