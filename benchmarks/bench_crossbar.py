@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from hwsim.crossbar import Crossbar, CrossbarConfig, gaussian_kernel_3d, wraparound_weight_matrix
+from hwsim import Crossbar, CrossbarConfig, gaussian_kernel_3d, wraparound_weight_matrix
 
 
 def main() -> None:

@@ -16,9 +16,8 @@ import time
 
 import numpy as np
 
-from hwsim.crossbar import Crossbar, CrossbarConfig, gaussian_kernel_3d, wraparound_weight_matrix
-from hwsim.energy import RunCounters, network_counters, save_counters
-from hwsim.neuron import MLIFPopulation, simulate_neuron
+from hwsim import (Crossbar, CrossbarConfig, MLIFPopulation, RunCounters, gaussian_kernel_3d, network_counters,
+                   save_counters, simulate_neuron, wraparound_weight_matrix)
 from hwsim.report import build_reports, format_reports
 
 GRID = (24, 24, 24)

@@ -34,7 +34,7 @@ import numpy as np
 from hwsim import MLIFPopulation, NeuronParams
 from hwsim.cosim import run_cosim
 from hwsim.fmu import FMUPopulation, build_fmu, load_fmu
-from hwsim.io import atomic_write_text
+from hwsim.support import atomic_write_text
 
 DRIVE_A = 1.5e-6
 

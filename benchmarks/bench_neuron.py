@@ -52,11 +52,9 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from hwsim import MemristorParams, MLIFPopulation, NeuronParams
-from hwsim.neuron import METHOD_CODES
-from hwsim.io import atomic_write_text
-from hwsim import kernels
-from hwsim.kernels import INCREMENTAL_D_MAX
+from hwsim import MemristorParams, MLIFPopulation, NeuronParams, kernels
+from hwsim.kernels import INCREMENTAL_D_MAX, METHOD_CODES
+from hwsim.support import atomic_write_text
 
 HERE = Path(__file__).resolve().parent
 DRIVE_A = 1.5e-6
@@ -118,7 +116,7 @@ def time_compiled(pop, current, steps, threads) -> float:
     """neuron-updates/s of the same kernels without Python between steps."""
     restart(pop)
     numba.set_num_threads(threads)
-    st, i = pop.state(), pop._current(current)
+    st, i = pop.state(), np.ascontiguousarray(current, dtype=np.float64).reshape(-1)
     t0 = time.perf_counter()
     _steps_compiled(st, i, pop.constants, steps, METHOD_CODES[pop.method], np.empty(pop.size, dtype=np.bool_))
     rate = pop.size * steps / (time.perf_counter() - t0)
@@ -131,7 +129,7 @@ def time_compiled(pop, current, steps, threads) -> float:
 # ---------------------------------------------------------------------------------------
 
 @numba.njit(nogil=True, fastmath={"reassoc", "contract", "nsz"})
-def _floor_block(v, phi, pol, current, e, b, a, c, count, v_th, v_reset):
+def floor_block(v, phi, pol, current, e, b, a, c, count, v_th, v_reset):
     """A step of the affine map that eq. (1) is over a step at a frozen M (V' = e V + b I,
     flux a V + c I), reset on the step's grid: what every integrator does per cell at the
     least (its loads, two multiply-adds per state variable, the threshold test, the stores),
@@ -150,7 +148,7 @@ def _floor_block(v, phi, pol, current, e, b, a, c, count, v_th, v_reset):
 
 
 @numba.njit(nogil=True, parallel=True)
-def _floor_steps(v, phi, pol, current, e, b, a, c, count, v_th, v_reset, steps, block):
+def floor_steps(v, phi, pol, current, e, b, a, c, count, v_th, v_reset, steps, block):
     """``steps`` floor steps, blocks of ``block`` cells in parallel as the integrators' steps."""
     n = v.size
     n_blocks = (n + block - 1) // block
@@ -159,7 +157,7 @@ def _floor_steps(v, phi, pol, current, e, b, a, c, count, v_th, v_reset, steps, 
         acc = np.zeros(n_blocks)
         for k in numba.prange(n_blocks):
             lo, hi = k * block, min(n, (k + 1) * block)
-            acc[k] = _floor_block(v[lo:hi], phi[lo:hi], pol[lo:hi], current[lo:hi], e[lo:hi], b[lo:hi],
+            acc[k] = floor_block(v[lo:hi], phi[lo:hi], pol[lo:hi], current[lo:hi], e[lo:hi], b[lo:hi],
                                   a[lo:hi], c[lo:hi], count[lo:hi], v_th, v_reset)
         total += acc.sum()
     return total
@@ -182,7 +180,7 @@ def time_floor(arrays, steps, threads) -> float:
     numba.set_num_threads(threads)
     n = arrays[0].size
     t0 = time.perf_counter()
-    _floor_steps(*arrays, steps, kernels._BLOCK)   # the integrators' blocks
+    floor_steps(*arrays, steps, kernels.BLOCK)   # the integrators' blocks
     return n * steps / (time.perf_counter() - t0)
 
 
@@ -302,6 +300,118 @@ def agreement_line(what: str, r: dict) -> str:
 
 # ---------------------------------------------------------------------------------------
 
+def brian2_setup(no_brian2: bool, work: Path, n: int, steps: int, threads) -> tuple[dict | None, str]:
+    """Brian2's projects built in ``work`` (its result of the first runs), or None, and a note on it."""
+    if no_brian2:
+        return None, "not requested (--no-brian2)"
+    python, info = brian2_python()
+    if python is None:
+        print(f"Brian2: not measured: {info}", flush=True)
+        return None, info
+    try:
+        b2 = brian2_build(python, work, n, steps, threads, np.linspace(*SPREAD_A, n))
+    except (subprocess.CalledProcessError, OSError, ValueError) as exc:
+        note = f"the Brian2 run failed ({exc})"
+        print(f"Brian2: not measured: {note}", flush=True)
+        return None, note
+    return b2, f"Brian2 {b2['brian2_version']}, C++ standalone, g++, float64"
+
+
+def time_interleaved(shape, steps: int, repeats: int, threads, work: Path, brian2: bool) -> dict:
+    """Per repeat, the floor, then each integrator and thread count: memslam through ``step``,
+    in one compiled call, then Brian2. Returns the rates (neuron-updates/s) of every repeat,
+    keyed "step", "loop", "brian2" by (method, threads) and "floor" by threads."""
+    n = int(np.prod(shape))
+    pops = {m: warm_population(shape, m) for m in METHODS}
+    for m in METHODS:
+        time_compiled(*pops[m], 2, threads[0])  # compile
+    rates = {key: {(m, t): [] for m in METHODS for t in threads} for key in ("step", "loop", "brian2")}
+    rates["floor"] = {t: [] for t in threads}
+    floor = floor_arrays(shape)
+    time_floor(floor, 2, threads[0])  # compile
+    for _ in range(repeats):
+        for t in threads:
+            rates["floor"][t].append(time_floor(floor, steps, t))
+        for m in METHODS:
+            for t in threads:
+                rates["step"][m, t].append(time_population(*pops[m], steps, t))
+                rates["loop"][m, t].append(time_compiled(*pops[m], steps, t))
+                if brian2:
+                    rates["brian2"][m, t].append(n * steps / brian2_time(work / f"build-{PEER[m]}-{t}t"))
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    return rates
+
+
+def result_rows(rates: dict, threads, brian2: bool) -> list[dict]:
+    """The JSON's rows (printed as they are made): each integrator and thread count beside
+    its Brian2 peer, then the floor."""
+    rows = []
+    for m in METHODS:
+        for t in threads:
+            step, loop = rates["step"][m, t], rates["loop"][m, t]
+            rate, best_loop = max(step), max(loop)
+            row = dict(backend="numba", method=m, threads=t, best_updates_per_s=rate,
+                       median_updates_per_s=statistics.median(step), repeats=step,
+                       compiled_loop_best_updates_per_s=best_loop,
+                       compiled_loop_median_updates_per_s=statistics.median(loop), compiled_loop_repeats=loop)
+            line = f"memslam {m:11s} {t} thread(s) {rate:9.3e} [{best_loop:9.3e}] neuron-updates/s"
+            if brian2:
+                b2 = rates["brian2"][m, t]
+                peer, peer_med = max(b2), statistics.median(b2)
+                row.update(brian2_best_updates_per_s=peer, brian2_median_updates_per_s=peer_med,
+                           brian2_repeats=b2, ratio_memslam_to_brian2=rate / peer,
+                           ratio_compiled_loop_to_brian2=best_loop / peer,
+                           ratio_memslam_to_brian2_medians=row["median_updates_per_s"] / peer_med)
+                row.update(brian2_peer=PEER[m])
+                line += (f"   Brian2 {PEER[m]:11s} {peer:9.3e}   memslam/Brian2 {rate / peer:5.2f} "
+                         f"[{best_loop / peer:5.2f}]")
+            rows.append(row)
+            print(line, flush=True)
+    for t in threads:
+        low = rates["floor"][t]
+        rate = max(low)
+        rows.append(dict(backend="numba", method="floor", threads=t, best_updates_per_s=rate,
+                         median_updates_per_s=statistics.median(low), repeats=low))
+        print(f"floor (a frozen-M affine step, reset on the grid) {t} thread(s) {rate:9.3e} neuron-updates/s"
+              f"; series [one call] at {max(rates['loop']['series', t]) / rate:4.2f} of it", flush=True)
+    return rows
+
+
+def numpy_rows(shape, steps: int) -> list[dict]:
+    """The numpy reference of each integrator, a twentieth of the steps (at least 20), best of 3."""
+    rows = []
+    for m in METHODS:
+        pop, current = warm_population(shape, m, backend="numpy")
+        rate = max(time_population(pop, current, max(steps // 20, 20)) for _ in range(3))
+        rows.append(dict(backend="numpy", method=m, threads=1, best_updates_per_s=rate))
+        print(f"numpy reference {m:11s} {rate:9.3e} neuron-updates/s", flush=True)
+    return rows
+
+
+def spike_agreement(shape, steps: int, threads, work: Path, b2: dict) -> dict:
+    """memslam's spikes against its Brian2 peer's: the counts under the uniform drive, per
+    thread count, and every spike's step under the spread of currents."""
+    n = int(np.prod(shape))
+    agreement = {}
+    spread = np.linspace(*SPREAD_A, n).reshape(shape)
+    for m in METHODS:
+        _, _, counts = memslam_spikes(shape, m, np.full(shape, DRIVE_A), steps)
+        for t in threads:
+            r = compare_counts(counts, np.load(work / f"counts-{PEER[m]}-{t}t.npy"))
+            agreement[f"{m}, 1.5 uA, {t} thread(s)"] = r
+            print(agreement_line(f"spikes {m} 1.5 uA {t}t", r), flush=True)
+        i_a, s_a, _ = memslam_spikes(shape, m, spread, steps)
+        z = np.load(work / f"spikes-{PEER[m]}.npz")
+        r = compare_trains(i_a, s_a, z["i"], z["step"], n)
+        extra = next(a for a in b2["agreement"] if a["model"] == PEER[m])
+        r.update(brian2_flagged_not_crossed=extra["flagged"] - extra["crossed"],
+                 brian2_would_spike_twice=extra["twice"],
+                 brian2_crossed_equals_spikes=extra["crossed"] == extra["spikes"])
+        agreement[f"{m}, 1.0-3.0 uA"] = r
+        print(agreement_line(f"spikes {m} 1.0-3.0 uA", r), flush=True)
+    return agreement
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--shape", type=int, nargs="+", default=[30, 30, 36])
@@ -319,97 +429,13 @@ def main() -> None:
 
     work = Path(tempfile.mkdtemp(prefix="bench-neuron-brian2-"))
     try:
-        b2 = None
-        brian2_note = "not requested (--no-brian2)"
-        if not args.no_brian2:
-            python, info = brian2_python()
-            if python is None:
-                brian2_note = info
-                print(f"Brian2: not measured: {info}", flush=True)
-            else:
-                spread = np.linspace(*SPREAD_A, n)
-                try:
-                    b2 = brian2_build(python, work, n, args.steps, threads, spread)
-                    brian2_note = f"Brian2 {b2['brian2_version']}, C++ standalone, g++, float64"
-                except (subprocess.CalledProcessError, OSError, ValueError) as exc:
-                    brian2_note = f"the Brian2 run failed ({exc})"
-                    print(f"Brian2: not measured: {brian2_note}", flush=True)
-
-        # timed, interleaved: per repeat, each integrator and thread count, memslam then Brian2
-        pops = {m: warm_population(shape, m) for m in METHODS}
-        for m in METHODS:
-            time_compiled(*pops[m], 2, threads[0])  # compile
-        mem = {(m, t): [] for m in METHODS for t in threads}
-        fused = {(m, t): [] for m in METHODS for t in threads}
-        bri = {(m, t): [] for m in METHODS for t in threads}
-        floor = floor_arrays(shape)
-        time_floor(floor, 2, threads[0])  # compile
-        low = {t: [] for t in threads}
-        for _ in range(args.repeats):
-            for t in threads:
-                low[t].append(time_floor(floor, args.steps, t))
-            for m in METHODS:
-                for t in threads:
-                    mem[m, t].append(time_population(*pops[m], args.steps, t))
-                    fused[m, t].append(time_compiled(*pops[m], args.steps, t))
-                    if b2 is not None:
-                        bri[m, t].append(n * args.steps / brian2_time(work / f"build-{PEER[m]}-{t}t"))
-        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+        b2, brian2_note = brian2_setup(args.no_brian2, work, n, args.steps, threads)
+        rates = time_interleaved(shape, args.steps, args.repeats, threads, work, b2 is not None)
         print(f"best of {args.repeats} (the least disturbed by other jobs; medians in the JSON). memslam: "
               "MLIFPopulation.step per step, and [the same kernels, all steps in one compiled call]; "
               "Brian2: its C++ loop", flush=True)
-        rows = []
-        for m in METHODS:
-            for t in threads:
-                rate, loop = max(mem[m, t]), max(fused[m, t])
-                row = dict(backend="numba", method=m, threads=t, best_updates_per_s=rate,
-                           median_updates_per_s=statistics.median(mem[m, t]), repeats=mem[m, t],
-                           compiled_loop_best_updates_per_s=loop,
-                           compiled_loop_median_updates_per_s=statistics.median(fused[m, t]),
-                           compiled_loop_repeats=fused[m, t])
-                line = f"memslam {m:11s} {t} thread(s) {rate:9.3e} [{loop:9.3e}] neuron-updates/s"
-                if b2 is not None:
-                    peer, peer_med = max(bri[m, t]), statistics.median(bri[m, t])
-                    row.update(brian2_best_updates_per_s=peer, brian2_median_updates_per_s=peer_med,
-                               brian2_repeats=bri[m, t], ratio_memslam_to_brian2=rate / peer,
-                               ratio_compiled_loop_to_brian2=loop / peer,
-                               ratio_memslam_to_brian2_medians=row["median_updates_per_s"] / peer_med)
-                    row.update(brian2_peer=PEER[m])
-                    line += (f"   Brian2 {PEER[m]:11s} {peer:9.3e}   memslam/Brian2 {rate / peer:5.2f} "
-                             f"[{loop / peer:5.2f}]")
-                rows.append(row)
-                print(line, flush=True)
-        for t in threads:
-            rate = max(low[t])
-            rows.append(dict(backend="numba", method="floor", threads=t, best_updates_per_s=rate,
-                             median_updates_per_s=statistics.median(low[t]), repeats=low[t]))
-            print(f"floor (a frozen-M affine step, reset on the grid) {t} thread(s) {rate:9.3e} neuron-updates/s"
-                  f"; series [one call] at {max(fused['series', t]) / rate:4.2f} of it", flush=True)
-        for m in METHODS:  # the numpy reference, fewer steps
-            pop, current = warm_population(shape, m, backend="numpy")
-            steps = max(args.steps // 20, 20)
-            rate = max(time_population(pop, current, steps) for _ in range(3))
-            rows.append(dict(backend="numpy", method=m, threads=1, best_updates_per_s=rate))
-            print(f"numpy reference {m:11s} {rate:9.3e} neuron-updates/s", flush=True)
-
-        agreement = {}
-        if b2 is not None:
-            spread = np.linspace(*SPREAD_A, n).reshape(shape)
-            for m in METHODS:
-                _, _, counts = memslam_spikes(shape, m, np.full(shape, DRIVE_A), args.steps)
-                for t in threads:
-                    r = compare_counts(counts, np.load(work / f"counts-{PEER[m]}-{t}t.npy"))
-                    agreement[f"{m}, 1.5 uA, {t} thread(s)"] = r
-                    print(agreement_line(f"spikes {m} 1.5 uA {t}t", r), flush=True)
-                i_a, s_a, _ = memslam_spikes(shape, m, spread, args.steps)
-                z = np.load(work / f"spikes-{PEER[m]}.npz")
-                r = compare_trains(i_a, s_a, z["i"], z["step"], n)
-                extra = next(a for a in b2["agreement"] if a["model"] == PEER[m])
-                r.update(brian2_flagged_not_crossed=extra["flagged"] - extra["crossed"],
-                         brian2_would_spike_twice=extra["twice"],
-                         brian2_crossed_equals_spikes=extra["crossed"] == extra["spikes"])
-                agreement[f"{m}, 1.0-3.0 uA"] = r
-                print(agreement_line(f"spikes {m} 1.0-3.0 uA", r), flush=True)
+        rows = result_rows(rates, threads, b2 is not None) + numpy_rows(shape, args.steps)
+        agreement = {} if b2 is None else spike_agreement(shape, args.steps, threads, work, b2)
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

@@ -41,7 +41,7 @@ from pathlib import Path
 import numba as nb
 import numpy as np
 
-from hwsim.io import atomic_write_text
+from hwsim.support import atomic_write_text
 from hwsim.kernels import (crossbar_mark_tiles, crossbar_read_columns, exact_batch, exact_batch_plain,
                            incremental_cells)
 from slam._pose_cells_numba import read_box

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hwsim.io import atomic_write_text
+from hwsim.support import atomic_write_text
 from slam.trajectories import builtin_trajectory
 from slam.world import DOWN_CAMERA, FRONT_CAMERA, WorldParams, clear_path, make_world, render
 

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from hwsim import rtl, rtl_tools
-from hwsim.io import atomic_write_text
+from hwsim.support import atomic_write_text
 
 
 def _bits(rng, n, p):

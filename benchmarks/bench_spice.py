@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from hwsim import simulate_neuron, spice
-from hwsim.io import atomic_write_text
+from hwsim.support import atomic_write_text
 from hwsim.validate import random_stimulus, step_current
 
 

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hwsim.io import atomic_write_text
+from hwsim.support import atomic_write_text
 from slam.stats import run_stats
 from slam.trajectories import load_trajectory, write_tum
 

@@ -24,10 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hwsim.io import atomic_write_text
-from hwsim.params import NeuronParams
-from hwsim.tile import simulate_tile_behavioural, simulate_tile_spice, tile_options
-from hwsim.validate import tile_equivalence_case
+from hwsim import NeuronParams
+from hwsim.support import atomic_write_text
+from hwsim.tile import simulate_tile_behavioural, simulate_tile_spice, tile_equivalence_case, tile_options
 
 
 def compare(n: int, duration_s: float, overrides: dict) -> dict:

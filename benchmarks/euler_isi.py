@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from hwsim import simulate_neuron
-from hwsim.io import atomic_write_text
+from hwsim.support import atomic_write_text
 
 CURRENTS_A = (1.26e-6, 1.3e-6, 1.35e-6, 1.4e-6, 1.5e-6, 1.75e-6, 2.0e-6, 2.5e-6, 3.0e-6)
 

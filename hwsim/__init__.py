@@ -1,17 +1,27 @@
 """memslam's device and circuit layer: HP memristors, MLIF neurons, SPICE co-simulation.
 
-Knows nothing of SLAM. Public API::
+Knows nothing of SLAM. Public API: the device names of ``hwsim.__all__``::
 
     from hwsim import MemristorParams, NeuronParams, MLIFPopulation, simulate_neuron
-    from hwsim import spice            # the same neuron in ngspice
     from hwsim import Crossbar, CrossbarConfig, energy_report, load_profile
-    from hwsim import rtl              # cycle-accurate models of rtl_models/ (RouterModel, ...)
-    from hwsim import kernels          # the compiled integrators and crossbar kernels (numba)
-    from hwsim import fmu              # the neuron as an FMI unit (population_factory, FMU_METHODS)
-    from hwsim import support          # errors, checks, atomic output, guards, CLI helpers
 
-Modules not named here (``hwsim.io``, ``hwsim.guard``, ...) are the implementation behind
-these names; other packages import from ``hwsim`` or ``hwsim.support``, not from them.
+and these modules, each public by its own ``__all__``::
+
+    from hwsim import spice         # the same neuron in ngspice
+    from hwsim import tile          # crossbar tiles: ngspice decks, the behavioural twin, spike trains
+    from hwsim import validate      # SPICE against behavioural: the equivalence cases and their stimuli
+    from hwsim import rtl           # cycle-accurate models of rtl_models/ (RouterModel, ...)
+    from hwsim import rtl_tools     # Icarus Verilog and Yosys runners for rtl_models/
+    from hwsim import kernels       # the compiled integrators and crossbar kernels (numba)
+    from hwsim import fmu           # the neuron as an FMI unit (population_factory, FMU_METHODS)
+    from hwsim import cosim         # a co-simulation master stepping tile FMUs (run_cosim)
+    from hwsim import report        # a run's energy under several profiles, as tables and plots
+    from hwsim import sanafe_check  # the digital-loihi-sanafe profile against SANA-FE itself
+    from hwsim import support       # errors, checks, atomic output, guards, CLI helpers
+
+Modules not named here (``hwsim.io``, ``hwsim.guard``, ``hwsim.neuron``, ...) are the
+implementation behind these names; other packages import from ``hwsim``, ``hwsim.support``
+or the modules above, not from them.
 """
 
 from .crossbar import Crossbar, CrossbarConfig, gaussian_kernel_3d, wraparound_weight_matrix

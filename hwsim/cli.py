@@ -20,11 +20,10 @@ from __future__ import annotations
 
 import argparse
 import sys
-import warnings
 from pathlib import Path
 
-from .cliargs import Parser, add_budget_options, integer, number
-from .errors import MemslamError, MemslamWarning, Terminated
+from .cliargs import Parser, add_budget_options, integer, number, run_command
+from .errors import MemslamError
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
@@ -258,53 +257,12 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _show_warning(prog: str):
-    def show(message, category, filename, lineno, file=None, line=None):  # noqa: ARG001
-        text = " ".join(str(message).split())
-        kind = "" if issubclass(category, MemslamWarning) else f" ({category.__name__})"
-        print(f"{prog}: warning: {text}{kind}", file=sys.stderr)
-    return show
-
-
-def run(parser: argparse.ArgumentParser, argv: list[str] | None = None) -> int:
-    """Parse, dispatch to the subcommand's ``func``; a MemslamError is one line and status 2.
-
-    SIGINT and SIGTERM both unwind the command (every writer removes its temporary output)
-    and exit with 130 and 143; a warning is one line. Shared by ``hwsim`` and ``slam``.
-    """
-    from .io import terminate_as_interrupt
-
-    with terminate_as_interrupt(), warnings.catch_warnings():
-        warnings.showwarning = _show_warning(parser.prog)
-        try:
-            args = parser.parse_args(argv)
-            if args.command is None:
-                parser.print_help()
-                return 0
-            return int(args.func(args) or 0)
-        except SystemExit as exc:  # --help
-            return exc.code if isinstance(exc.code, int) else 0
-        except MemslamError as exc:
-            message = " ".join(str(exc).split()) or type(exc).__name__
-            print(f"{parser.prog}: error: {message}", file=sys.stderr)
-            return 2
-        except OSError as exc:  # the environment: a full disk, a file that vanished, a permission
-            where = f"{exc.filename}: " if exc.filename else ""
-            print(f"{parser.prog}: error: {where}{exc.strerror or exc}", file=sys.stderr)
-            return 2
-        except MemoryError:
-            print(f"{parser.prog}: error: out of memory (lower the request, or see --max-memory-gb)", file=sys.stderr)
-            return 2
-        except Terminated:
-            print(f"{parser.prog}: terminated", file=sys.stderr)
-            return 143
-        except KeyboardInterrupt:
-            print(f"{parser.prog}: interrupted", file=sys.stderr)
-            return 130
+# the name slam.cli imports (hwsim.support.run_command is the public one)
+run = run_command
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run(build_parser(), argv)
+    return run_command(build_parser(), argv)
 
 
 if __name__ == "__main__":

@@ -4,7 +4,8 @@
 one line, ``PROG: error: MESSAGE``, through :class:`~hwsim.errors.UsageError`, as every
 other error of memslam; the argument types :func:`integer` and :func:`number` refuse what
 argparse's ``int`` and ``float`` accept and no command can use (``nan``, ``inf``, ``-1``
-seeds), worded as the flag.
+seeds), worded as the flag. :func:`run_command` runs a parsed command the way every
+memslam command runs: its errors one line, SIGINT and SIGTERM unwinding it.
 """
 
 from __future__ import annotations
@@ -12,11 +13,15 @@ from __future__ import annotations
 import argparse
 import math
 import re
+import sys
+import warnings
 from typing import Callable
 
-from .errors import UsageError
+from .errors import MemslamError, MemslamWarning, Terminated, UsageError
+from .io import terminate_as_interrupt
+from .params import integer_wanted
 
-__all__ = ["Parser", "integer", "number", "add_budget_options"]
+__all__ = ["Parser", "integer", "number", "add_budget_options", "run_command"]
 
 
 class Parser(argparse.ArgumentParser):
@@ -37,17 +42,20 @@ class Parser(argparse.ArgumentParser):
             self.error(f"argument {'/'.join(action.option_strings)}: expected a value, got '--'")
         return super()._get_values(action, arg_strings)
 
+    def add_subparsers(self, **kwargs):
+        self._commands = super().add_subparsers(**kwargs)
+        return self._commands
+
+    @property
+    def commands(self) -> tuple[str, ...]:
+        """The subcommands' names, in the order they were added (none before ``add_subparsers``)."""
+        action = getattr(self, "_commands", None)
+        return tuple(action.choices) if action is not None else ()
+
 
 def integer(minimum: int | None = None, maximum: int | None = None) -> Callable[[str], int]:
     """An argparse type: an integer in [minimum, maximum] (either may be None)."""
-    if minimum is not None and maximum is not None:
-        want = f"an integer in {minimum}..{maximum}"
-    elif minimum is not None:
-        want = f"an integer >= {minimum}"
-    elif maximum is not None:
-        want = f"an integer <= {maximum}"
-    else:
-        want = "an integer"
+    want = integer_wanted(minimum, maximum, "{}..{}")
 
     def parse(text: str) -> int:
         try:
@@ -98,3 +106,46 @@ def add_budget_options(p: argparse.ArgumentParser, time: bool = True) -> None:
     if time:
         p.add_argument("--max-hours", type=number(positive=True), metavar="H",
                        help="refuse a request estimated to take longer (default: no limit)")
+
+
+def _show_warning(prog: str):
+    def show(message, category, filename, lineno, file=None, line=None):  # noqa: ARG001
+        text = " ".join(str(message).split())
+        kind = "" if issubclass(category, MemslamWarning) else f" ({category.__name__})"
+        print(f"{prog}: warning: {text}{kind}", file=sys.stderr)
+    return show
+
+
+def run_command(parser: argparse.ArgumentParser, argv: list[str] | None = None) -> int:
+    """Parse, dispatch to the subcommand's ``func``; a MemslamError is one line and status 2.
+
+    SIGINT and SIGTERM both unwind the command (every writer removes its temporary output)
+    and exit with 130 and 143; a warning is one line. Shared by ``hwsim`` and ``slam``.
+    """
+    with terminate_as_interrupt(), warnings.catch_warnings():
+        warnings.showwarning = _show_warning(parser.prog)
+        try:
+            args = parser.parse_args(argv)
+            if args.command is None:
+                parser.print_help()
+                return 0
+            return int(args.func(args) or 0)
+        except SystemExit as exc:  # --help
+            return exc.code if isinstance(exc.code, int) else 0
+        except MemslamError as exc:
+            message = " ".join(str(exc).split()) or type(exc).__name__
+            print(f"{parser.prog}: error: {message}", file=sys.stderr)
+            return 2
+        except OSError as exc:  # the environment: a full disk, a file that vanished, a permission
+            where = f"{exc.filename}: " if exc.filename else ""
+            print(f"{parser.prog}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+            return 2
+        except MemoryError:
+            print(f"{parser.prog}: error: out of memory (lower the request, or see --max-memory-gb)", file=sys.stderr)
+            return 2
+        except Terminated:
+            print(f"{parser.prog}: terminated", file=sys.stderr)
+            return 143
+        except KeyboardInterrupt:
+            print(f"{parser.prog}: interrupted", file=sys.stderr)
+            return 130

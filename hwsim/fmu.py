@@ -60,8 +60,8 @@ from .neuron import StepEnergy
 from .params import MemristorParams, NeuronParams
 
 __all__ = ["build_fmu", "BuildResult", "find_toolchain", "Toolchain", "load_fmu", "TileFMU", "FMUPopulation",
-           "model_description_xml", "population_factory", "POPULATION_BACKENDS", "MODEL_IDENTIFIER", "MAX_NEURONS",
-           "VR"]
+           "model_description_xml", "population_factory", "POPULATION_BACKENDS", "FMU_METHODS", "MODEL_IDENTIFIER",
+           "MAX_NEURONS", "VR"]
 
 MODEL_IDENTIFIER = "mlif_tile"
 # the largest tile: the model description holds 7 scalar variables per neuron (about 1 kB),
@@ -70,7 +70,7 @@ MAX_NEURONS = 16384
 # a larger population is stepped as several tiles of at most this many cells
 DEFAULT_TILE_NEURONS = 4096
 
-METHOD_CODES = {"incremental": 1, "exact": 2, "euler": 3}
+METHOD_CODES = {"incremental": 1, "exact": 2, "euler": 3}   # hwsim.kernels.METHOD_CODES less "series"
 # the integrators the FMU's C code has (hwsim.neuron.METHODS less "series", which it does not)
 FMU_METHODS = tuple(METHOD_CODES)
 RESET_CODES = {"paper": 1, "alternating": 2}

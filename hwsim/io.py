@@ -8,7 +8,7 @@ or a half-written folder. The rules every writer of memslam follows:
   existing non-empty folder is replaced (as a whole) only if it carries the marker: a
   folder memslam did not write is never deleted;
 - SIGTERM cleans up like SIGINT: inside :func:`atomic_path` and :func:`atomic_dir` (and
-  for a whole command, :func:`hwsim.cli.run`) it raises :class:`~hwsim.errors.Terminated`,
+  for a whole command, :func:`hwsim.cliargs.run_command`) it raises :class:`~hwsim.errors.Terminated`,
   a ``KeyboardInterrupt``, so the temporary file or folder is removed;
 - created files and folders follow the umask (``tempfile`` alone would make them 0600
   and 0700).

@@ -57,17 +57,20 @@ __all__ = ["NeuronConstants", "NeuronState", "ReadArrays", "neuron_constants", "
            "crossbar_count_rows", "incremental_cells", "exact_cells", "euler_cells", "exact_batch", "exact_batch_plain",
            "sum_of", "INCREMENTAL_D_MAX", "series_block", "series_step", "series_cells",
            "series_cross", "SERIES_U_MAX", "SERIES_HG_MAX",
-           "SERIAL_MAX_CELLS", "V_SNAP_V", "population_step", "SERIES", "INCREMENTAL", "EXACT", "EULER"]
+           "SERIAL_MAX_CELLS", "V_SNAP_V", "population_step", "SERIES", "INCREMENTAL", "EXACT", "EULER",
+           "METHOD_CODES", "BLOCK", "expm1_neg_series", "ln_series"]
 
 _OPTS = dict(nogil=True, cache=True, fastmath=False, error_model="numpy")
 # the fast loops: selects instead of branches and reductions that may be reassociated,
 # so that LLVM vectorises them; contraction to FMA changes results by rounding only
 _FAST = dict(nogil=True, cache=True, fastmath={"reassoc", "contract", "nsz"}, error_model="numpy")
-_BLOCK = 4096
+# cells per block of the parallel steps (``*_step``, one block a task); public for callers
+# that step in the same blocks (benchmarks/bench_neuron.py's floor)
+BLOCK = 4096
 # populations up to this size are stepped by one thread: a parallel launch costs more
 # than it saves there, and much more when the cores are shared (measured: 2 ms per step
 # of 4 cells with another process on the second core)
-SERIAL_MAX_CELLS = 2 * _BLOCK
+SERIAL_MAX_CELLS = 2 * BLOCK
 
 # incremental path: a cell takes the exact path when M moved by more than this (relative)
 # since the carried value. One Newton step for sqrt leaves a relative error d^2 / 2 in M
@@ -390,11 +393,11 @@ def exact_block(st, current, cst, lo, hi, flip):
 def exact_step(st, current, cst, flip):
     """Exact step of every cell, blocks in parallel; returns the three energies (J)."""
     n = st.v.size
-    n_blocks = (n + _BLOCK - 1) // _BLOCK
+    n_blocks = (n + BLOCK - 1) // BLOCK
     acc = np.zeros((n_blocks, 3))
     for b in nb.prange(n_blocks):
-        lo = b * _BLOCK
-        e = exact_block(st, current, cst, lo, min(n, lo + _BLOCK), flip)
+        lo = b * BLOCK
+        e = exact_block(st, current, cst, lo, min(n, lo + BLOCK), flip)
         acc[b, 0], acc[b, 1], acc[b, 2] = e[0], e[1], e[2]
     return acc[:, 0].sum(), acc[:, 1].sum(), acc[:, 2].sum()
 
@@ -521,11 +524,11 @@ def incremental_cells(st, current, cst, idx, n):
 def incremental_step(st, current, cst, flip):
     """Incremental step of every cell, blocks in parallel; returns the three energies (J)."""
     n = st.v.size
-    n_blocks = (n + _BLOCK - 1) // _BLOCK
+    n_blocks = (n + BLOCK - 1) // BLOCK
     acc = np.zeros((n_blocks, 3))
     for b in nb.prange(n_blocks):
-        lo = b * _BLOCK
-        e = incremental_block(st, current, cst, lo, min(n, lo + _BLOCK), flip)
+        lo = b * BLOCK
+        e = incremental_block(st, current, cst, lo, min(n, lo + BLOCK), flip)
         acc[b, 0], acc[b, 1], acc[b, 2] = e[0], e[1], e[2]
     return acc[:, 0].sum(), acc[:, 1].sum(), acc[:, 2].sum()
 
@@ -594,7 +597,7 @@ def _series_update(vv, pp, ii, m_c, g_c, e_c, pol, dt, c_f, v_th, a_c, m02, k2, 
 
 
 @nb.njit(inline="always", **_FAST)
-def _expm1_neg_series(y):
+def expm1_neg_series(y):
     """1 - exp(-y) to y^10, Horner (0 <= y <= SERIES_HG_MAX)."""
     return y * (1.0 - y * (1.0 / 2.0) * (1.0 - y * (1.0 / 3.0) * (1.0 - y * (1.0 / 4.0) * (1.0 - y * (1.0 / 5.0) * (
         1.0 - y * (1.0 / 6.0) * (1.0 - y * (1.0 / 7.0) * (1.0 - y * (1.0 / 8.0) * (1.0 - y * (1.0 / 9.0) * (
@@ -602,7 +605,7 @@ def _expm1_neg_series(y):
 
 
 @nb.njit(inline="always", **_FAST)
-def _ln_series(z):
+def ln_series(z):
     """ln q = 2 atanh(z), z = (q - 1) / (q + 1), to z^11 (0 <= z <= tanh(SERIES_HG_MAX / 2))."""
     z2 = z * z
     return 2.0 * z * (1.0 + z2 * (1.0 / 3.0 + z2 * (1.0 / 5.0 + z2 * (1.0 / 7.0 + z2 * (
@@ -635,7 +638,7 @@ def _series_cross_lane(vv, pp, pol, ii, m_c, g_c, dt, c_f, v_th, v_reset, m02, k
     den = 2.0 * vinf - vv - v_th
     ok = ok & (dt * g <= SERIES_HG_MAX * c_f) & (vv < v_th) & (vinf > v_th) & (den > 0.0)
     den = den if ok else 1.0
-    h = tau * _ln_series((v_th - vv) / den)
+    h = tau * ln_series((v_th - vv) / den)
     ok = ok & (h <= dt)      # the end-of-step test said crossing; the log must agree
     h = h if ok else 0.0
     ome = (v_th - vv) / (vinf - vv if ok else 1.0)   # 1 - exp(-h / tau) at the crossing
@@ -649,7 +652,7 @@ def _series_cross_lane(vv, pp, pol, ii, m_c, g_c, dt, c_f, v_th, v_reset, m02, k
     tau2 = m2 * c_f
     vinf2 = ii * m2
     a2 = v_reset - vinf2
-    o = _expm1_neg_series(h_left * g2 / c_f)
+    o = expm1_neg_series(h_left * g2 / c_f)
     v_end = vinf2 + a2 * (1.0 - o)
     ok = ok & ok2 & (v_end < v_th)            # no second crossing in the step
     flux2 = vinf2 * h_left + a2 * tau2 * o
@@ -834,11 +837,11 @@ def series_cells(st, current, cst, idx, n):
 def series_step(st, current, cst, flip):
     """Series step of every cell, blocks in parallel; returns the three energies (J)."""
     n = st.v.size
-    n_blocks = (n + _BLOCK - 1) // _BLOCK
+    n_blocks = (n + BLOCK - 1) // BLOCK
     acc = np.zeros((n_blocks, 3))
     for b in nb.prange(n_blocks):
-        lo = b * _BLOCK
-        e = series_block(st, current, cst, lo, min(n, lo + _BLOCK), flip)
+        lo = b * BLOCK
+        e = series_block(st, current, cst, lo, min(n, lo + BLOCK), flip)
         acc[b, 0], acc[b, 1], acc[b, 2] = e[0], e[1], e[2]
     return acc[:, 0].sum(), acc[:, 1].sum(), acc[:, 2].sum()
 
@@ -953,17 +956,18 @@ def flip_all(st):
 def euler_step(st, current, cst, flip):
     """Forward-Euler step of every cell; returns the three energies (J) and the smallest M."""
     n = st.v.size
-    n_blocks = (n + _BLOCK - 1) // _BLOCK
+    n_blocks = (n + BLOCK - 1) // BLOCK
     acc = np.zeros((n_blocks, 4))
     for b in nb.prange(n_blocks):
-        lo = b * _BLOCK
-        e = euler_block(st, current, cst, lo, min(n, lo + _BLOCK), flip)
+        lo = b * BLOCK
+        e = euler_block(st, current, cst, lo, min(n, lo + BLOCK), flip)
         acc[b, 0], acc[b, 1], acc[b, 2], acc[b, 3] = e[0], e[1], e[2], e[3]
     return acc[:, 0].sum(), acc[:, 1].sum(), acc[:, 2].sum(), acc[:, 3].min()
 
 
-# MLIFPopulation.step's integrators, by code (hwsim.neuron: METHOD_CODES)
+# MLIFPopulation.step's integrators, by code (population_step's ``method``)
 SERIES, INCREMENTAL, EXACT, EULER = 0, 1, 2, 3
+METHOD_CODES = {"series": SERIES, "incremental": INCREMENTAL, "exact": EXACT, "euler": EULER}
 
 
 @nb.njit(**_FAST)
@@ -975,8 +979,8 @@ def population_step(st, current, cst, flip, method, spiked):
 
     Returns (finite, source J, memristor J, reset J, smallest M of an Euler step (inf
     otherwise), spikes); where ``finite`` is False nothing else was done. One call instead
-    of three (sum, step, count) and a compiled comparison instead of numpy's: measured 16
-    us of Python around a 30x30x36 step before, of 64 us in all.
+    of three (sum, step, count): the Python between them was a quarter of a pose-cell
+    network's step (docs/design.md#speed).
     """
     if not math.isfinite(sum_of(current)):
         return False, 0.0, 0.0, 0.0, math.inf, 0

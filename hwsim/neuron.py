@@ -68,14 +68,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import ParameterError, StimulusError
-from .memristor import charge_from_flux, m_from_flux
+from .kernels import METHOD_CODES
+from .memristor import m_from_flux
 from .params import MemristorParams, NeuronParams
 
 __all__ = ["MLIFPopulation", "NeuronTrace", "StepEnergy", "simulate_neuron", "METHODS", "BACKENDS",
            "euler_stable_m_ohm"]
 
 METHODS = ("series", "incremental", "exact", "euler")
-METHOD_CODES = {"series": 0, "incremental": 1, "exact": 2, "euler": 3}   # hwsim.kernels.SERIES ...
 BACKENDS = ("numpy", "numba")
 
 

@@ -39,6 +39,7 @@ __all__ = [
     "save_params",
     "check_number",
     "check_integer",
+    "integer_wanted",
     "check_vector3",
     "check_bool",
     "check_field",
@@ -86,16 +87,20 @@ def check_integer(value: Any, what: str, *, minimum: int | None = None, maximum:
     if ok and maximum is not None and value > maximum:
         ok = False
     if not ok:
-        if minimum is not None and maximum is not None:
-            want = f"an integer in [{minimum}, {maximum}]"
-        elif minimum is not None:
-            want = f"an integer >= {minimum}"
-        elif maximum is not None:
-            want = f"an integer <= {maximum}"
-        else:
-            want = "an integer"
-        raise ParameterError(f"{what}: expected {want}, got {value!r}")
+        raise ParameterError(f"{what}: expected {integer_wanted(minimum, maximum)}, got {value!r}")
     return int(value)
+
+
+def integer_wanted(minimum: int | None, maximum: int | None, interval: str = "[{}, {}]") -> str:
+    """What an integer check asks for, in words: "an integer in [1, 9]" (``interval`` formats
+    the two bounds), "an integer >= 1", "an integer <= 9" or "an integer"."""
+    if minimum is not None and maximum is not None:
+        return "an integer in " + interval.format(minimum, maximum)
+    if minimum is not None:
+        return f"an integer >= {minimum}"
+    if maximum is not None:
+        return f"an integer <= {maximum}"
+    return "an integer"
 
 
 def check_vector3(value: Any, what: str, *, nonneg: bool = False) -> tuple[float, float, float]:

@@ -25,13 +25,15 @@ Guards (:mod:`hwsim.guard`)
     ``check_output_file``, ``check_output_folder``, ``probe_writable``; ``check_memory``,
     ``check_disk`` and ``check_time`` refuse a job before it starts.
 CLI (:mod:`hwsim.cliargs`)
-    ``Parser`` (one-line usage errors), ``integer`` and ``number`` (argument types with
-    ranges), ``add_budget_options`` (``--max-hours``, ``--max-gb``).
+    ``Parser`` (one-line usage errors; ``Parser.commands`` names its subcommands),
+    ``integer`` and ``number`` (argument types with ranges), ``add_budget_options``
+    (``--max-hours``, ``--max-gb``), ``run_command`` (runs a parsed command: an error one
+    line and status 2, SIGINT and SIGTERM unwinding it; ``hwsim`` and ``slam`` both run so).
 """
 
 from __future__ import annotations
 
-from .cliargs import Parser, add_budget_options, integer, number
+from .cliargs import Parser, add_budget_options, integer, number, run_command
 from .errors import (FMUError, MemslamError, MemslamWarning, ParameterError, RtlToolError, SpiceError,
                      StimulusError, Terminated, UsageError)
 from .guard import (check_disk, check_input_file, check_memory, check_output_file, check_output_folder,
@@ -55,5 +57,5 @@ __all__ = [
     "check_input_file", "read_text", "check_output_file", "check_output_folder", "probe_writable",
     "check_memory", "check_disk", "check_time", "format_bytes", "format_seconds",
     # CLI
-    "Parser", "integer", "number", "add_budget_options",
+    "Parser", "integer", "number", "add_budget_options", "run_command",
 ]

@@ -32,7 +32,7 @@ def test_the_floor_step_is_the_exact_step_at_a_frozen_m(bench):
     i_a = np.array([0.5e-6, 1.0e-6, 1.5e-6, 3.0e-6, 20e-6])
     arrays[0][:], arrays[3][:] = v0, i_a
     v, phi, count = arrays[0], arrays[1], arrays[8]
-    bench._floor_steps(*arrays, 1, 4096)
+    bench.floor_steps(*arrays, 1, 4096)
     for j in range(v0.size):
         vv, pp, _, cnt, _, _, _, _ = exact_cell(v0[j], 0.0, 1.0, i_a[j], npar.dt_s, cst)
         if cnt == 0:

@@ -179,9 +179,9 @@ def test_series_of_log_and_expm1_within_their_truncation(y, q):
     """1 - exp(-y) to y^10 (truncation y^10 / 11! <= 1.5e-13 relative) and ln q = 2 atanh z
     to z^11 (z^12 / (13 (1 - z^2)) <= 9.3e-12 relative) in the ranges the series path uses
     them; the bounds add rounding (a few 1e-16)."""
-    assert kernels._expm1_neg_series(y) == pytest.approx(-math.expm1(-y), rel=2e-13, abs=1e-300)
+    assert kernels.expm1_neg_series(y) == pytest.approx(-math.expm1(-y), rel=2e-13, abs=1e-300)
     z = (q - 1.0) / (q + 1.0)
-    assert kernels._ln_series(z) == pytest.approx(math.log(q), rel=1e-11, abs=1e-300)
+    assert kernels.ln_series(z) == pytest.approx(math.log(q), rel=1e-11, abs=1e-300)
 
 
 def test_incremental_takes_the_fast_path_where_it_is_accurate():

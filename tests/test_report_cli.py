@@ -148,7 +148,7 @@ def test_profiles_lists_names_and_sources(capsys):
 
 
 def test_existing_subcommands_are_kept():
-    names = build_parser()._subparsers._group_actions[0].choices
+    names = build_parser().commands
     assert {"validate", "figures", "report", "profiles"} <= set(names)
 
 
