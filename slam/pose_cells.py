@@ -48,12 +48,10 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from hwsim import MemristorParams, MLIFPopulation, NeuronParams
-from hwsim.crossbar import Crossbar, CrossbarConfig, gaussian_kernel_3d, wraparound_weight_matrix
-from hwsim.errors import ParameterError
-from hwsim.neuron import StepEnergy
-from hwsim.params import check_field
+from hwsim import (Crossbar, CrossbarConfig, MemristorParams, MLIFPopulation, NeuronParams, StepEnergy,
+                   gaussian_kernel_3d, wraparound_weight_matrix)
 from hwsim.rtl import EventCounterModel, RouterModel
+from hwsim.support import ParameterError, check_field, check_integer
 
 from .geometry import circular_centroid
 
@@ -70,15 +68,15 @@ MAX_DECODE_STEPS = 1_000_000
 
 @dataclass(frozen=True)
 class PoseCellParams:
-    """One PC-MLIF network (tuning history: docs/design.md#pose-cell-parameters).
+    """One PC-MLIF network; why each default: docs/design.md#pose-cell-parameters.
 
     Attributes
     ----------
-    shape : cells per axis (x', y', third axis).
+    shape : cells per axis (x', y', third axis), each at least 2 kernel_radius_cells + 1.
     exc_sigma_cells, inh_sigma_cells : s.d. of the excitatory and inhibitory Gaussians (eq. 14's "var",
         docs/errata.md#eq-14).
-    kernel_radius_cells : the kernels span (2r + 1)^3 cells.
-    exc_current_a, inh_current_a : current per spike at the kernel's centre (A).
+    kernel_radius_cells : the kernels span (2r + 1)^3 cells, an integer >= 0.
+    exc_current_a, inh_current_a : current per spike at the kernel's centre (A), at most MAX_CELL_CURRENT_A.
     global_inh_a_per_spike : eq. (20) as a current: every cell receives -this x spikes (A).
     bias_a : constant drive, below the rheobase V_th / M0 = 1.25 uA (A).
     target_spikes : set point of the gain control (spikes per step), eq. (21)'s role.
@@ -89,14 +87,14 @@ class PoseCellParams:
     cells_per_shift : measured packet displacement per shifted delivery (the path
         integration gain, docs/design.md#path-integration).
     decode_steps : steps whose decoded poses are averaged into the frame's pose.
-    split_radius_cells : a frame whose spikes lie farther than this from their centroid
-        (more than a quarter of them) counts as a split packet.
-    method : MLIF integrator ("incremental", "series", "exact" or "euler", :mod:`hwsim.neuron`).
-        "incremental", not MLIFPopulation's "series": the SLAM's runs follow a spike-time
-        difference of 1e-9 s into other closures (docs/design.md#integrators), and
-        reports/slam was flown with this one.
-    kernel : "fused" runs a frame's steps in one compiled call (:mod:`slam._pose_cells_numba`);
-        "reference" steps in Python with :meth:`PoseCellNetwork.step`; the same spikes (tested).
+    split_radius_cells : diagnostic: a frame whose spikes lie farther than this from their
+        centroid (more than a quarter of them) counts as a split packet (metrics only).
+    method : MLIF integrator: "incremental", "series", "exact" or "euler" (:class:`hwsim.MLIFPopulation`).
+        "incremental", not the population's "series": the loop follows a spike-time difference
+        of 1e-9 s into other closures, and reports/slam was flown with it (docs/design.md#integrators).
+    kernel : implementation switch: "fused" runs a frame's steps in one compiled call
+        (:mod:`slam._pose_cells_numba`), "reference" steps in Python (:meth:`PoseCellNetwork.step`);
+        the same spikes (tested).
     router : "float" holds the router's rate and phase in float64; "rtl" in the words of the
         RTL ``event_router`` (:class:`hwsim.rtl.RouterModel`, RATE_W = 26 bits, FRAC = 24
         fractional: rates rounded to 2^-24 cells per step and saturated below 1/2), as the
@@ -161,8 +159,6 @@ class PoseCellParams:
 
 
 def _int_min(value, what: str, minimum: int, maximum: int | None = None) -> int:
-    from hwsim.params import check_integer
-
     return check_integer(value, what, minimum=minimum, maximum=maximum)
 
 
@@ -240,7 +236,7 @@ class PoseCellNetwork:
     ----------
     params : :class:`PoseCellParams`.
     neuron, memristor : device parameters (hwsim), the paper's by default.
-    crossbar : tile configuration (hwsim.crossbar.CrossbarConfig).
+    crossbar : tile configuration (:class:`hwsim.CrossbarConfig`).
     population : a factory ``(shape, neuron, memristor, method) -> population`` with the
         interface of :class:`hwsim.MLIFPopulation` (e.g. FMU tiles); the reference steps
         are then used.
@@ -261,7 +257,7 @@ class PoseCellNetwork:
         self._amps_per_siemens = 1.0 / self.crossbar.gain_s_per_weight  # A per S of G+ - G-
         # the crossbar's G+ - G- per kernel offset, when every row holds the same (an ideal or
         # quantised crossbar): the fused kernel then reads a dense box around the spikes
-        self._dense_kernel = self._translation_invariant_kernel()
+        self._dense_kernel = self.translation_invariant_kernel()
         self._box = np.zeros(int(np.prod(p.shape)))
         self.n_cells = int(np.prod(p.shape))
         self._n_f = np.array(p.shape, dtype=np.float64)
@@ -298,26 +294,32 @@ class PoseCellNetwork:
         self.silent_steps = 0
         self._frame_silent = 0
 
-    def _translation_invariant_kernel(self) -> NDArray[np.float64]:
+    @property
+    def dense_kernel(self) -> NDArray[np.float64]:
+        """The crossbar's G+ - G- per kernel offset, (2r+1)^3 in S, that the fused kernel reads
+        as a dense box around the spikes; empty when the rows do not all hold the same
+        (:meth:`translation_invariant_kernel`). A copy."""
+        return self._dense_kernel.copy()
+
+    def translation_invariant_kernel(self, reference: bool = False) -> NDArray[np.float64]:
         """G+ - G- per offset (2r+1)^3 if every row of the crossbar holds it, else empty.
 
-        A crossbar mapped from the kernel's offsets (:meth:`hwsim.crossbar.Crossbar.from_wraparound`,
-        ideal) holds it by construction: the conditions of :meth:`_translation_invariant_kernel_reference`
-        that remain are that no stored cell's pair cancels (a weight quantised to G_min - G_min
-        leaves the row with fewer cells than the box reads). Any other crossbar is scanned by
-        the reference; both give the same kernel (tested)."""
+        A crossbar mapped from the kernel's offsets (:meth:`hwsim.Crossbar.from_wraparound`,
+        ideal) holds it by construction: the conditions that remain are that no stored
+        cell's pair cancels (a weight quantised to G_min - G_min leaves the row with fewer
+        cells than the box reads). Any other crossbar, and every one with ``reference``, is
+        scanned: every stored cell's offset from its row, checked; the same kernel (tested)."""
         xb, p = self.crossbar, self.params
         k = getattr(xb, "wraparound_gdiff_s", None)
         side = 2 * p.kernel_radius_cells + 1
-        if k is None or k.shape != (side,) * 3 or (xb.n_in, xb.n_out) != (int(np.prod(p.shape)),) * 2:
-            return self._translation_invariant_kernel_reference()
+        if reference or k is None or k.shape != (side,) * 3 or (xb.n_in, xb.n_out) != (int(np.prod(p.shape)),) * 2:
+            return self._scanned_kernel()
         if not xb.config.ideal or np.count_nonzero(k) * xb.n_in != xb.gdiff_s.size:
             return np.zeros((0, 0, 0))
         return k.copy()
 
-    def _translation_invariant_kernel_reference(self) -> NDArray[np.float64]:
-        """G+ - G- per offset (2r+1)^3 if every row of the crossbar holds it, else empty: every
-        stored cell's offset from its row, checked (the plain scan of :meth:`_translation_invariant_kernel`)."""
+    def _scanned_kernel(self) -> NDArray[np.float64]:
+        """The plain scan of :meth:`translation_invariant_kernel`."""
         xb, p = self.crossbar, self.params
         if not xb.config.ideal:
             return np.zeros((0, 0, 0))

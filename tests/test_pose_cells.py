@@ -8,9 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from hwsim import NeuronParams
-from hwsim.crossbar import CrossbarConfig
-from hwsim.errors import ParameterError
+from hwsim import CrossbarConfig, NeuronParams
+from hwsim.support import ParameterError
 from slam.geometry import circular_centroid
 from slam.pose_cells import PoseCellNetwork, PoseCellParams, router_shift, wraps_mean
 
@@ -500,7 +499,8 @@ def test_network_built_from_offsets_equals_the_reference_construction(shape, cro
     of every stored cell's offset (bit for bit); levels 16 rounds some weights to a
     cancelling pair (no dense kernel, in both), 4096 levels keep all 343, a varied crossbar
     has none."""
-    from hwsim.crossbar import Crossbar, wraparound_weight_matrix_reference
+    from hwsim import Crossbar
+    from hwsim.crossbar import wraparound_weight_matrix_reference   # the COO reference, not in hwsim's API
     from slam.pose_cells import recurrent_kernel
 
     p = PoseCellParams(shape=shape)
@@ -512,6 +512,6 @@ def test_network_built_from_offsets_equals_the_reference_construction(shape, cro
             assert x.dtype == y.dtype and np.array_equal(x, y), name
         elif name != "wraparound_gdiff_s":
             assert x == y, name
-    fast, scan = net._translation_invariant_kernel(), net._translation_invariant_kernel_reference()
+    fast, scan = net.translation_invariant_kernel(), net.translation_invariant_kernel(reference=True)
     assert fast.shape == scan.shape and np.array_equal(fast, scan)
-    assert net._dense_kernel.size == (0 if crossbar is not None and (crossbar.levels == 16 or crossbar.sigma) else 7**3)
+    assert net.dense_kernel.size == (0 if crossbar is not None and (crossbar.levels == 16 or crossbar.sigma) else 7**3)
