@@ -48,7 +48,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy import ndimage
 
-from hwsim.params import check_field
+from hwsim.support import check_field
 
 from ._warp_numba import warp_bilinear_nearest
 from .errors import InputError
@@ -56,23 +56,25 @@ from .world import CameraParams
 
 __all__ = ["ODOMETRY_SOURCES", "OdometryParams", "OdometryTrack", "OdometryStream", "OdometryAhead",
            "VisualInertialOdometry",
-           "compute_odometry",
-           "phase_correlation_shift", "integrate_track", "warp_reference"]
+           "compute_odometry", "gyro_yaw", "imu_track", "phase_correlation_shift", "integrate_track",
+           "warp_reference", "warp_bilinear_nearest"]
 
 ODOMETRY_SOURCES = ("visual_inertial", "imu", "gps_velocity")
 
 
 @dataclass(frozen=True)
 class OdometryParams:
-    """Odometry (``[odometry]``).
+    """Odometry (``[odometry]``; docs/design.md#odometry).
 
     Attributes
     ----------
-    source : "visual_inertial", "imu" or "gps_velocity" (module docstring).
-    max_speed_m_s : fastest horizontal motion searched for between frames (m/s).
-    search_margin_m : added to that distance (m), for the jitter of the estimate.
-    min_peak : correlation peak (0..1) below which a frame's image motion is not trusted
-        and the last good velocity is kept.
+    source : "visual_inertial" (the paper's camera and IMU), "imu" (a lower bound) or
+        "gps_velocity" (a comparison, not the paper's premise): the module docstring.
+    max_speed_m_s : fastest horizontal motion the phase correlation searches for between
+        frames, in m/s, > 0; 5, above the flights' 4 m/s cruise (the ground's period aliases).
+    search_margin_m : added to that distance for the jitter of the estimate, in m, >= 0; 0.2.
+    min_peak : guard: a correlation peak (0..1) below this is not trusted, and the frame
+        keeps the last good velocity, >= 0; 0.02.
     """
 
     source: str = "visual_inertial"
@@ -195,9 +197,9 @@ class VisualInertialOdometry:
         return d, True
 
 
-def _gyro_yaw(imu, t_frames: np.ndarray) -> np.ndarray:
-    """The gyroscope's z rate integrated at its full rate (trapezoid rule between samples),
-    read at the frame times; 0 at the first frame."""
+def gyro_yaw(imu, t_frames: np.ndarray) -> np.ndarray:
+    """The yaw (rad) the gyroscope's z rate gives at the frame times ``t_frames``: integrated
+    at its full rate (trapezoid rule between samples), 0 at the first frame."""
     gz = imu.gyro_rad_s[:, 2]
     cum = np.concatenate([[0.0], np.cumsum(0.5 * (gz[:-1] + gz[1:]) * np.diff(imu.t_s))])
     yaw = np.interp(t_frames, imu.t_s, cum)
@@ -217,33 +219,26 @@ def _check_visual_inputs(name: str, has_down_frames: bool, down_camera: CameraPa
 
 def compute_odometry(dataset, params: OdometryParams = OdometryParams(), down_camera: CameraParams | None = None
                      ) -> OdometryTrack:
-    """The odometry of a whole dataset from its sensors (:class:`OdometryTrack`)."""
+    """The odometry of a whole dataset from its sensors (:class:`OdometryTrack`); the
+    visual-inertial source runs :class:`OdometryStream` over its down frames."""
     t = dataset.t_s
-    n = t.size
-    yaw = _gyro_yaw(dataset.imu, t)
-    dyaw = np.concatenate([[0.0], np.diff(yaw)])
-    delta = np.zeros((n, 3))
-    trusted = np.ones(n, dtype=bool)
-    trusted[0] = False
     if params.source == "visual_inertial":
-        _check_visual_inputs(dataset.name, dataset.down_frames is not None, down_camera, dataset.altimeter)
-        h = np.interp(t, dataset.altimeter.t_s, dataset.altimeter.height_m)
-        vo = VisualInertialOdometry(down_camera, params)
-        for k in range(n):
-            dt = float(t[k] - t[k - 1]) if k else 0.0
-            d, ok = vo.update(dataset.down_frames[k], float(h[k]), float(dyaw[k]), dt)
-            if k:
-                delta[k, :2], trusted[k] = d, ok
-                delta[k, 2] = h[k] - h[k - 1] if math.isfinite(h[k]) and math.isfinite(h[k - 1]) else 0.0
-        # the image displacement is in the old frame's axes: turn it to mid-interval
-        delta[:, :2] = _rotate2(delta[:, :2], -0.5 * dyaw)
-    elif params.source == "gps_velocity":
+        stream = OdometryStream(dataset, params, down_camera, dataset.down_frames is not None)
+        for k in range(t.size):
+            stream.step(k, dataset.down_frames[k])
+        return stream.track()
+    yaw = gyro_yaw(dataset.imu, t)
+    dyaw = np.concatenate([[0.0], np.diff(yaw)])
+    trusted = np.ones(t.size, dtype=bool)
+    trusted[0] = False
+    if params.source == "gps_velocity":
         v = dataset.velocity_body_m_s
         dt = np.diff(t)
+        delta = np.zeros((t.size, 3))
         # trapezoid of the body velocity (each sample in its own body frame) over the interval
         delta[1:] = 0.5 * (_rotate3(v[:-1], -0.5 * dyaw[1:]) + _rotate3(v[1:], 0.5 * dyaw[1:])) * dt[:, None]
     else:  # imu
-        delta = _imu_track(dataset.imu, t, yaw)
+        delta = imu_track(dataset.imu, t, yaw)
     return OdometryTrack(t.copy(), delta, dyaw, trusted)
 
 
@@ -324,7 +319,7 @@ class OdometryStream:
             self._track = compute_odometry(source, params, down_camera)
             return
         _check_visual_inputs(source.name, has_down_frames, down_camera, source.altimeter)
-        yaw = _gyro_yaw(source.imu, t)
+        yaw = gyro_yaw(source.imu, t)
         self._dyaw = np.concatenate([[0.0], np.diff(yaw)])
         self._h = np.interp(t, source.altimeter.t_s, source.altimeter.height_m)
         self._vo = VisualInertialOdometry(down_camera, params)
@@ -364,9 +359,11 @@ def _rotate3(v: np.ndarray, ang: np.ndarray) -> np.ndarray:
     return out
 
 
-def _imu_track(imu, t: np.ndarray, yaw_frames: np.ndarray) -> np.ndarray:
-    """Strapdown: specific force to world acceleration (level body, integrated yaw), minus
-    gravity, integrated twice from rest; per frame interval, in the mid-interval body frame."""
+def imu_track(imu, t: np.ndarray, yaw_frames: np.ndarray) -> np.ndarray:
+    """The "imu" source's displacements (n, 3) at frame times ``t``: specific force to world
+    acceleration (level body, the gyroscope's yaw by the rectangle rule), minus gravity
+    (9.80665 m/s^2), integrated twice from rest; per frame interval, in the mid-interval
+    body frame of the frames' yaws ``yaw_frames`` (:func:`gyro_yaw`); row 0 is zero."""
     ti = imu.t_s
     gz = imu.gyro_rad_s[:, 2]
     yaw = np.concatenate([[0.0], np.cumsum(gz[:-1] * np.diff(ti))])

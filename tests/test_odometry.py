@@ -18,14 +18,13 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from hwsim.errors import MemslamError
+from hwsim.support import MemslamError
 from slam.dataset import GroundTruth
 from slam.datasets import simulate
 from slam.errors import InputError
 from slam import odometry as odometry_module
-from slam._warp_numba import warp_bilinear_nearest
-from slam.odometry import (OdometryParams, OdometryTrack, VisualInertialOdometry, _gyro_yaw, _imu_track,
-                           compute_odometry, integrate_track, phase_correlation_shift, warp_reference)
+from slam.odometry import (OdometryParams, OdometryTrack, VisualInertialOdometry, compute_odometry, gyro_yaw,
+                           imu_track, integrate_track, phase_correlation_shift, warp_bilinear_nearest, warp_reference)
 from slam.ratslam import dataset_down_camera, simulation_config_for
 from slam.sensors import AltimeterParams, AltimeterSamples, ImuParams, ImuSamples, Odometry, gauss_markov_error
 from slam.trajectories import write_tum
@@ -33,7 +32,7 @@ from slam.world import DOWN_CAMERA, World, WorldParams, make_world, render
 
 U = float(np.finfo(float).eps) / 2
 N_SE = 4.0
-G = 9.80665   # the gravity _imu_track removes
+G = 9.80665   # the gravity imu_track removes
 
 
 # --------------------------------------------------------------------------------------
@@ -190,7 +189,7 @@ def test_gyro_yaw_is_the_trapezoid_rule_at_the_imu_rate():
     ti = np.arange(1001) * h
     imu = _imu(ti, np.zeros((ti.size, 3)), c + a * ti)
     frames = ti[30::10]                                 # frames from 0.3 s, on the IMU grid
-    yaw = _gyro_yaw(imu, frames)
+    yaw = gyro_yaw(imu, frames)
     exact = c * (frames - frames[0]) + a * (frames**2 - frames[0] ** 2) / 2
     # sums of 1000 terms of size <= 0.25 h: 1000 u 2.5 ~ 3e-13
     np.testing.assert_allclose(yaw, exact, rtol=0, atol=1e-11)
@@ -220,8 +219,8 @@ def test_imu_source_is_exact_for_held_accelerations():
     frames = ti[::10]
     for turn, side in ((1.0, 1.0), (-1.0, -1.0)):      # left turn: +y; the ablation, right: -y
         imu = _imu(ti, np.stack([ax, np.zeros_like(ax), np.full_like(ax, G)], axis=1), turn * gz)
-        yaw = _gyro_yaw(imu, frames)
-        delta = _imu_track(imu, frames, yaw)
+        yaw = gyro_yaw(imu, frames)
+        delta = imu_track(imu, frames, yaw)
         track = OdometryTrack(frames, delta, np.r_[0.0, np.diff(yaw)], np.ones(frames.size, bool))
         pos, psi = integrate_track(track, (0.0, 0.0, 0.0), 0.0)
         exact = np.stack([leg(frames), side * leg(frames - 3.0), np.zeros_like(frames)], axis=1)
@@ -252,8 +251,8 @@ def test_imu_only_drift_is_the_accelerometer_noise_integrated_twice():
                                                           p.accel_drift_frequency_hz)
         gyro_z = gauss_markov_error(rng, ti.size, h, p.gyro_noise_rad_s[2], 0.0, p.gyro_drift_frequency_hz)[:, 0]
         imu = _imu(ti, acc, gyro_z)
-        yaw = _gyro_yaw(imu, frames)
-        track = OdometryTrack(frames, _imu_track(imu, frames, yaw), np.r_[0.0, np.diff(yaw)],
+        yaw = gyro_yaw(imu, frames)
+        track = OdometryTrack(frames, imu_track(imu, frames, yaw), np.r_[0.0, np.diff(yaw)],
                               np.ones(frames.size, bool))
         ends.append(integrate_track(track, (0.0, 0.0, 0.0), 0.0)[0][-1, :2])
     var = float(np.mean(np.array(ends) ** 2))     # about the known mean, 0
