@@ -68,8 +68,7 @@ from typing import Any, Mapping, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from hwsim.errors import ParameterError
-from hwsim.params import params_from_mapping
+from hwsim.support import ParameterError, params_from_mapping
 
 from .errors import InputError
 from .sensors import GpsParams, ImuParams
@@ -101,16 +100,18 @@ class EkfParams:
 
     Attributes
     ----------
-    imu_rate_hz, gps_rate_hz : sample rates, which turn the per-sample noise into densities.
-    accel_noise_m_s2 : white noise of each accelerometer sample, body x, y, z.
-    gyro_noise_rad_s : white noise of each gyroscope z sample.
+    imu_rate_hz, gps_rate_hz : sample rates (Hz, > 0), which turn the per-sample noise into densities.
+    accel_noise_m_s2 : white noise of each accelerometer sample, body x, y, z (m/s^2, >= 0).
+    gyro_noise_rad_s : white noise of each gyroscope z sample (rad/s, >= 0).
     gyro_drift_rad_s, gyro_drift_frequency_hz : Hector's drift of the gyroscope z (the bias b).
     gps_position_noise_m, gps_position_drift_m, gps_drift_frequency_hz : GPS position
         white noise and drift (the state d), per world axis.
     gps_velocity_noise_m_s : GPS velocity white noise, per world axis.
-    use_gps_velocity : fuse the GPS velocity too.
-    min_sigma : floor on every measurement sigma (m, m/s).
-    gravity_m_s2 : g.
+    use_gps_velocity : ablation switch: fuse the GPS velocity too; False is a receiver
+        without Doppler.
+    min_sigma : guard: floor on every measurement sigma (m, m/s), > 0; 1e-3 keeps the
+        innovation covariance of a noise-free dataset well conditioned.
+    gravity_m_s2 : g (m/s^2), Hector's.
     """
 
     imu_rate_hz: float = 100.0
@@ -201,6 +202,91 @@ def _index_at(events: NDArray, t: NDArray) -> NDArray:
     return i
 
 
+class _Noise(NamedTuple):
+    """The filter's noise, from :class:`EkfParams` (the module docstring): process densities
+    q_a (3, body axes), q_g, q_b, q_d (3); the measurement matrix h and covariance r; and
+    r_vel, the GPS velocity's variance (3), which also sets the initial velocity's."""
+
+    q_a: NDArray
+    q_g: float
+    q_b: float
+    q_d: NDArray
+    h: NDArray
+    r: NDArray
+    r_vel: NDArray
+
+
+def _noise(p: EkfParams) -> _Noise:
+    q_a = np.square(p.accel_noise_m_s2) / p.imu_rate_hz
+    q_g = p.gyro_noise_rad_s ** 2 / p.imu_rate_hz
+    q_b = (2.0 * p.gyro_drift_frequency_hz * p.gyro_drift_rad_s ** 2) / p.imu_rate_hz
+    q_d = (2.0 * p.gps_drift_frequency_hz * np.square(p.gps_position_drift_m)) / p.gps_rate_hz
+    r_pos = np.maximum(np.asarray(p.gps_position_noise_m), p.min_sigma) ** 2
+    r_vel = np.maximum(np.asarray(p.gps_velocity_noise_m_s), p.min_sigma) ** 2
+    if p.use_gps_velocity:
+        h = np.zeros((6, _N))
+        h[0:3, _P] = np.eye(3)
+        h[0:3, _D] = np.eye(3)
+        h[3:6, _V] = np.eye(3)
+        r = np.diag(np.concatenate([r_pos, r_vel]))
+    else:
+        h = np.zeros((3, _N))
+        h[:, _P] = np.eye(3)
+        h[:, _D] = np.eye(3)
+        r = np.diag(r_pos)
+    return _Noise(q_a, q_g, q_b, q_d, h, r, r_vel)
+
+
+def _predict(x: NDArray, cov: NDArray, f_mat: NDArray, dt: float, f_b: NDArray, w: float, p: EkfParams,
+             noise: _Noise) -> tuple[NDArray, NDArray]:
+    """One interval of the process model (the module docstring): the state and covariance
+    after ``dt`` with specific force ``f_b`` and yaw rate ``w`` at its midpoint; ``f_mat``
+    is scratch space for F."""
+    g = np.array([0.0, 0.0, p.gravity_m_s2])
+    rate = w - x[_B]
+    psi_m = x[_PSI] + 0.5 * rate * dt
+    rot, drot = _rot(psi_m), _drot(psi_m)
+    acc = rot @ f_b - g
+    d_acc = drot @ f_b                            # d a / d psi
+    x_new = x.copy()
+    x_new[_P] = x[_P] + x[_V] * dt + 0.5 * acc * dt * dt
+    x_new[_V] = x[_V] + acc * dt
+    x_new[_PSI] = x[_PSI] + rate * dt
+    x_new[_B] = (1.0 - p.gyro_drift_frequency_hz * dt) * x[_B]
+    x_new[_D] = (1.0 - p.gps_drift_frequency_hz * dt) * x[_D]
+    f_mat[:] = np.eye(_N)
+    f_mat[_P, _V] = np.eye(3) * dt
+    f_mat[_P, _PSI] = 0.5 * dt * dt * d_acc
+    f_mat[_P, _B] = 0.5 * dt * dt * d_acc * (-0.5 * dt)
+    f_mat[_V, _PSI] = dt * d_acc
+    f_mat[_V, _B] = dt * d_acc * (-0.5 * dt)
+    f_mat[_PSI, _B] = -dt
+    f_mat[_B, _B] = 1.0 - p.gyro_drift_frequency_hz * dt
+    f_mat[_D, _D] = np.eye(3) * (1.0 - p.gps_drift_frequency_hz * dt)
+    qa_w = rot @ np.diag(noise.q_a) @ rot.T       # accelerometer noise in the world frame
+    q = np.zeros((_N, _N))
+    q[_P, _P] = qa_w * dt ** 3 / 3.0
+    q[_P, _V] = qa_w * dt ** 2 / 2.0
+    q[_V, _P] = q[_P, _V]
+    q[_V, _V] = qa_w * dt
+    q[_PSI, _PSI] = noise.q_g * dt
+    q[_B, _B] = noise.q_b * dt
+    q[_D, _D] = np.diag(noise.q_d * dt)
+    return x_new, f_mat @ cov @ f_mat.T + q
+
+
+def _update(x: NDArray, cov: NDArray, z: NDArray, noise: _Noise) -> tuple[NDArray, NDArray]:
+    """A GPS fix ``z`` (position, and velocity if fused): the Kalman update, Joseph form."""
+    h, r = noise.h, noise.r
+    innovation = z - h @ x
+    s = h @ cov @ h.T + r
+    k_gain = np.linalg.solve(s, h @ cov).T          # K = P H^T S^-1 (S symmetric)
+    x = x + k_gain @ innovation
+    a = np.eye(_N) - k_gain @ h
+    cov = a @ cov @ a.T + k_gain @ r @ k_gain.T    # Joseph form
+    return x, 0.5 * (cov + cov.T)
+
+
 def run_ekf(dataset, params: EkfParams | None = None) -> EkfResult:
     """Run the EKF over a dataset's IMU and GPS; the estimate at the frame times.
 
@@ -229,26 +315,7 @@ def run_ekf(dataset, params: EkfParams | None = None) -> EkfResult:
     f_mid = np.stack([np.interp(mid, imu.t_s, imu.accel_m_s2[:, j]) for j in range(3)], axis=1)
     w_mid = np.interp(mid, imu.t_s, imu.gyro_rad_s[:, 2])
     dts = np.diff(events)
-
-    # densities (see the module docstring)
-    q_a = np.square(p.accel_noise_m_s2) / p.imu_rate_hz
-    q_g = p.gyro_noise_rad_s ** 2 / p.imu_rate_hz
-    q_b = (2.0 * p.gyro_drift_frequency_hz * p.gyro_drift_rad_s ** 2) / p.imu_rate_hz
-    q_d = (2.0 * p.gps_drift_frequency_hz * np.square(p.gps_position_drift_m)) / p.gps_rate_hz
-    r_pos = np.maximum(np.asarray(p.gps_position_noise_m), p.min_sigma) ** 2
-    r_vel = np.maximum(np.asarray(p.gps_velocity_noise_m_s), p.min_sigma) ** 2
-    if p.use_gps_velocity:
-        h = np.zeros((6, _N))
-        h[0:3, _P] = np.eye(3)
-        h[0:3, _D] = np.eye(3)
-        h[3:6, _V] = np.eye(3)
-        r = np.diag(np.concatenate([r_pos, r_vel]))
-    else:
-        h = np.zeros((3, _N))
-        h[:, _P] = np.eye(3)
-        h[:, _D] = np.eye(3)
-        r = np.diag(r_pos)
-    g = np.array([0.0, 0.0, p.gravity_m_s2])
+    noise = _noise(p)
 
     x = np.zeros(_N)
     x[_P] = dataset.position_xyz_m[0]
@@ -258,7 +325,7 @@ def run_ekf(dataset, params: EkfParams | None = None) -> EkfResult:
         x[_V] = z_vel[first_fix]
     cov = np.zeros((_N, _N))
     cov[_P, _P] = np.eye(3) * p.min_sigma ** 2                 # the launch pose is known
-    cov[_V, _V] = np.diag(r_vel if x[_V].any() else np.full(3, 1.0))
+    cov[_V, _V] = np.diag(noise.r_vel if x[_V].any() else np.full(3, 1.0))
     cov[_PSI, _PSI] = (1e-3) ** 2
     cov[_B, _B] = max(p.gyro_drift_rad_s * 1e-2, 1e-6) ** 2
     cov[_D, _D] = np.eye(3) * p.min_sigma ** 2
@@ -266,62 +333,16 @@ def run_ekf(dataset, params: EkfParams | None = None) -> EkfResult:
     n = t_frames.size
     out_p, out_v = np.empty((n, 3)), np.empty((n, 3))
     out_yaw, out_b, out_sp, out_sy = np.empty(n), np.empty(n), np.empty((n, 3)), np.empty(n)
-    eye = np.eye(_N)
     f_mat = np.eye(_N)
-
-    def record(k: int) -> None:
-        out_p[k], out_v[k], out_yaw[k], out_b[k] = x[_P], x[_V], x[_PSI], x[_B]
-        out_sp[k] = np.sqrt(np.diag(cov)[_P])
-        out_sy[k] = math.sqrt(cov[_PSI, _PSI])
-
-    def update(i_fix: int) -> None:
-        nonlocal x, cov
-        z = np.concatenate([z_pos[i_fix], z_vel[i_fix]]) if p.use_gps_velocity else z_pos[i_fix]
-        innovation = z - h @ x
-        s = h @ cov @ h.T + r
-        k_gain = np.linalg.solve(s, h @ cov).T          # K = P H^T S^-1 (S symmetric)
-        x = x + k_gain @ innovation
-        a = eye - k_gain @ h
-        cov = a @ cov @ a.T + k_gain @ r @ k_gain.T    # Joseph form
-        cov = 0.5 * (cov + cov.T)
-
     for i in range(events.size):
         if i > 0:
-            dt = float(dts[i - 1])
-            f_b, w = f_mid[i - 1], float(w_mid[i - 1])
-            rate = w - x[_B]
-            psi_m = x[_PSI] + 0.5 * rate * dt
-            rot, drot = _rot(psi_m), _drot(psi_m)
-            acc = rot @ f_b - g
-            d_acc = drot @ f_b                            # d a / d psi
-            x_new = x.copy()
-            x_new[_P] = x[_P] + x[_V] * dt + 0.5 * acc * dt * dt
-            x_new[_V] = x[_V] + acc * dt
-            x_new[_PSI] = x[_PSI] + rate * dt
-            x_new[_B] = (1.0 - p.gyro_drift_frequency_hz * dt) * x[_B]
-            x_new[_D] = (1.0 - p.gps_drift_frequency_hz * dt) * x[_D]
-            f_mat[:] = eye
-            f_mat[_P, _V] = np.eye(3) * dt
-            f_mat[_P, _PSI] = 0.5 * dt * dt * d_acc
-            f_mat[_P, _B] = 0.5 * dt * dt * d_acc * (-0.5 * dt)
-            f_mat[_V, _PSI] = dt * d_acc
-            f_mat[_V, _B] = dt * d_acc * (-0.5 * dt)
-            f_mat[_PSI, _B] = -dt
-            f_mat[_B, _B] = 1.0 - p.gyro_drift_frequency_hz * dt
-            f_mat[_D, _D] = np.eye(3) * (1.0 - p.gps_drift_frequency_hz * dt)
-            qa_w = rot @ np.diag(q_a) @ rot.T             # accelerometer noise in the world frame
-            q = np.zeros((_N, _N))
-            q[_P, _P] = qa_w * dt ** 3 / 3.0
-            q[_P, _V] = qa_w * dt ** 2 / 2.0
-            q[_V, _P] = q[_P, _V]
-            q[_V, _V] = qa_w * dt
-            q[_PSI, _PSI] = q_g * dt
-            q[_B, _B] = q_b * dt
-            q[_D, _D] = np.diag(q_d * dt)
-            x = x_new
-            cov = f_mat @ cov @ f_mat.T + q
-        if gps_at[i] >= 0:
-            update(int(gps_at[i]))
-        if frame_at[i] >= 0:
-            record(int(frame_at[i]))
+            x, cov = _predict(x, cov, f_mat, float(dts[i - 1]), f_mid[i - 1], float(w_mid[i - 1]), p, noise)
+        j = int(gps_at[i])
+        if j >= 0:
+            x, cov = _update(x, cov, np.concatenate([z_pos[j], z_vel[j]]) if p.use_gps_velocity else z_pos[j], noise)
+        k = int(frame_at[i])
+        if k >= 0:
+            out_p[k], out_v[k], out_yaw[k], out_b[k] = x[_P], x[_V], x[_PSI], x[_B]
+            out_sp[k] = np.sqrt(np.diag(cov)[_P])
+            out_sy[k] = math.sqrt(cov[_PSI, _PSI])
     return EkfResult(t_frames.copy(), out_p, out_v, wrap_angle_rad(out_yaw), out_sp, out_sy, out_b)
