@@ -35,8 +35,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.signal import lfilter
 
-from hwsim.errors import ParameterError
-from hwsim.params import check_field, check_vector3
+from hwsim.support import ParameterError, check_field, check_vector3
 
 from .trajectories import Trajectory, TrajectoryState
 

@@ -15,7 +15,7 @@ from typing import Iterator
 
 import numpy as np
 
-from hwsim.errors import ParameterError
+from hwsim.support import ParameterError
 
 from .dataset import Dataset, GroundTruth
 from .geometry import wrap_angle_rad

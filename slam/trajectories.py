@@ -40,9 +40,7 @@ from typing import Callable, NamedTuple
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from hwsim.errors import ParameterError
-from hwsim.io import atomic_write_text
-from hwsim.params import check_field
+from hwsim.support import MemslamError, ParameterError, atomic_write_text, check_field, read_text
 
 from .errors import InputError
 from .geometry import wrap_angle_rad  # re-exported: slam.trajectories.wrap_angle_rad
@@ -498,9 +496,6 @@ class PoseSeries(NamedTuple):
 
 def read_text_lines(path: Path) -> list[str]:
     """The lines of a UTF-8 text file; a missing, unreadable or binary file is a one-line InputError."""
-    from hwsim.errors import MemslamError
-    from hwsim.guard import read_text
-
     try:
         return read_text(path, "file").splitlines()
     except MemslamError as exc:

@@ -33,8 +33,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from hwsim.errors import ParameterError
-from hwsim.params import check_bool, check_field, check_integer, check_vector3
+from hwsim.support import ParameterError, check_bool, check_field, check_integer, check_vector3
 
 __all__ = [
     "WorldParams",

@@ -15,7 +15,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from hwsim.errors import ParameterError
+from hwsim.support import ParameterError
 from slam.sensors import (
     GpsParams,
     ImuParams,

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from hwsim.errors import MemslamError, ParameterError
+from hwsim.support import MemslamError, ParameterError
 from slam.errors import InputError
 from slam.trajectories import (
     FlightParams,

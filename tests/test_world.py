@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from hwsim.errors import ParameterError
+from hwsim.support import ParameterError
 from slam.world import (
     DOWN_CAMERA,
     FRONT_CAMERA,
