@@ -106,8 +106,8 @@ def read_box(rows, n_rows, shape, kernel, box, current, mark, work):
     their count, or -1 (nothing written) when the spikes span more than an axis.
 
     The integer work takes one division per spike and none per column (wraps by compare),
-    and the kernel's rows are added as slices (measured: 55 -> 39 us a step for 88 spikes
-    of a 24^3 network; the additions, the same in number and order, are most of the rest)."""
+    and the kernel's rows are added as slices, so that the additions (the same in number
+    and order as the stored-cell read's) are most of the work."""
     nx, ny, nz = shape[0], shape[1], shape[2]
     nyz = ny * nz
     rad = kernel.shape[0] // 2

@@ -7,8 +7,8 @@ c = offset + i m0 + j m1 per axis (added in that order), the taps floor(c) and f
 clamped to the image (mode "nearest" extends the edge pixel), the weights w0 = 1 - (c -
 floor(c)) and w1 = 1 - w0 (the last weight is one minus the others), and the value
 0 + (p00 w0a) w0b + (p01 w0a) w1b + (p10 w1a) w0b + (p11 w1a) w1b, taps in row-major order.
-Here the same, without scipy's per-pixel generic filter set-up: 5x faster on the
-320 x 240 down image (4.5 -> 0.9 ms; slam.odometry's largest stage). tests/test_odometry.py
+Here the same, without scipy's per-pixel generic filter set-up, which dominated
+slam.odometry's largest stage. tests/test_odometry.py
 holds the two equal bit for bit (random rotations, zooms, shifts and image sizes, and the
 warps of a simulated flight); :func:`slam.odometry.warp_reference` is scipy's call.
 """
@@ -19,6 +19,8 @@ import math
 
 import numba as nb
 import numpy as np
+
+__all__ = ["warp_bilinear_nearest"]
 
 
 @nb.njit(nogil=True, cache=True, error_model="numpy", inline="always")
