@@ -41,7 +41,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .errors import ParameterError, StimulusError
 from .kernels import ReadArrays, crossbar_read
-from .params import MemristorParams
+from .params import MemristorParams, check_float_array
 
 __all__ = [
     "CrossbarConfig",
@@ -331,13 +331,7 @@ def _as_csr(weights: Any) -> sp.csr_matrix:
         w = sp.csr_matrix(weights, dtype=np.float64)
         data = w.data
     else:
-        try:
-            arr = np.asarray(weights, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ParameterError("weights: not a numeric matrix") from None
-        if arr.ndim != 2:
-            raise ParameterError(f"weights: expected a 2-D matrix (n_in x n_out), got shape {arr.shape}")
-        data = arr
+        data = check_float_array(weights, "weights", 2, "a 2-D matrix (n_in x n_out)", noun="matrix")
         w = None
     if not np.all(np.isfinite(data)):
         raise ParameterError("weights: contain NaN or infinite values")
@@ -368,6 +362,18 @@ def _quantise(g_s: NDArray, g_min_s: float, g_max_s: float, levels: int) -> NDAr
     return g_min_s + (g_max_s - g_min_s) * np.rint((g_s - g_min_s) / (g_max_s - g_min_s) * steps) / steps
 
 
+def _pair_conductances(w: NDArray, g_min_s: float, g_max_s: float, w_scale: float, levels: int
+                       ) -> tuple[NDArray, NDArray]:
+    """(G+, G-) of weights ``w``: G_min + dG max(+-W, 0) / w_scale, quantised to ``levels`` (0: analog)."""
+    dg = g_max_s - g_min_s
+    gp = g_min_s + dg * np.maximum(w, 0.0) / w_scale
+    gm = g_min_s + dg * np.maximum(-w, 0.0) / w_scale
+    if levels:
+        gp = _quantise(gp, g_min_s, g_max_s, levels)
+        gm = _quantise(gm, g_min_s, g_max_s, levels)
+    return gp, gm
+
+
 class Crossbar:
     """A weight matrix programmed into differential memristor pairs, in tiles.
 
@@ -393,20 +399,11 @@ class Crossbar:
     def from_weights(cls, weights: Any, config: CrossbarConfig | None = None,
                      memristor: MemristorParams | None = None) -> "Crossbar":
         """Map ``weights`` (dense array or scipy.sparse, n_in x n_out) onto tiles."""
-        self = object.__new__(cls)
         cfg = config if config is not None else CrossbarConfig()
         mem = memristor if memristor is not None else MemristorParams()
         w = _as_csr(weights)
-        self.config, self.memristor = cfg, mem
-        self.n_in, self.n_out = w.shape
-        self.g_min_s, self.g_max_s = 1.0 / mem.r_off_ohm, 1.0 / mem.r_on_ohm
-        w_abs_max = float(np.max(np.abs(w.data))) if w.nnz else 0.0
-        self.w_scale = float(cfg.w_scale) if cfg.w_scale > 0 else (w_abs_max if w_abs_max > 0 else 1.0)
-        if w_abs_max > self.w_scale * (1 + 1e-12):
-            raise ParameterError(f"weights: max |W| = {w_abs_max:g} exceeds w_scale = {self.w_scale:g}")
-        R, C = cfg.tile_rows, cfg.tile_cols
-        self.n_tile_rows = -(-self.n_in // R)
-        self.n_tile_cols = -(-self.n_out // C)
+        self = cls._new(cfg, mem, w.shape, float(np.max(np.abs(w.data))) if w.nnz else 0.0)
+        C = cfg.tile_cols
 
         # (row, tile) routing pairs of the programmed cells, in CSR order
         nz_row = np.repeat(np.arange(self.n_in, dtype=np.int64), np.diff(w.indptr))
@@ -418,16 +415,7 @@ class Crossbar:
         pair_row = nz_row[pair_first]
         pair_tcol = nz_tcol[pair_first]
         pair_nnz = np.diff(np.append(pair_first, key.size)).astype(np.int64)
-        tile_keys = np.unique((pair_row // R) * self.n_tile_cols + pair_tcol)
-        self.tiles = np.stack([tile_keys // self.n_tile_cols, tile_keys % self.n_tile_cols], axis=1)
-        pair_tile = np.searchsorted(tile_keys, (pair_row // R) * self.n_tile_cols + pair_tcol)
-        self.tile_ncols = (np.minimum((self.tiles[:, 1] + 1) * C, self.n_out) - self.tiles[:, 1] * C
-                           ).astype(np.int64)
-        self._pair_ptr = np.zeros(self.n_in + 1, dtype=np.int64)
-        np.cumsum(np.bincount(pair_row, minlength=self.n_in), out=self._pair_ptr[1:])
-        self._pair_tile = pair_tile.astype(np.int64)
-        self._pair_nnz = pair_nnz
-        pair_ncols = self.tile_ncols[pair_tile]
+        pair_ncols = self._route(pair_row, pair_tcol, pair_nnz)
 
         if not cfg.varied:
             indptr, indices, w_cell = w.indptr.astype(np.int64), w.indices.astype(np.int64), w.data
@@ -448,12 +436,7 @@ class Crossbar:
             indptr = np.zeros(self.n_in + 1, dtype=np.int64)
             np.cumsum(np.bincount(cell_row, minlength=self.n_in), out=indptr[1:])
 
-        dg = self.g_max_s - self.g_min_s
-        gp = self.g_min_s + dg * np.maximum(w_cell, 0.0) / self.w_scale
-        gm = self.g_min_s + dg * np.maximum(-w_cell, 0.0) / self.w_scale
-        if cfg.levels:
-            gp = _quantise(gp, self.g_min_s, self.g_max_s, cfg.levels)
-            gm = _quantise(gm, self.g_min_s, self.g_max_s, cfg.levels)
+        gp, gm = _pair_conductances(w_cell, self.g_min_s, self.g_max_s, self.w_scale, cfg.levels)
         self.fault_p = np.zeros(gp.size, dtype=np.int8)
         self.fault_m = np.zeros(gm.size, dtype=np.int8)
         if cfg.varied:
@@ -471,13 +454,8 @@ class Crossbar:
         self.gp_s, self.gm_s = gp, gm
         self.gdiff_s = gp - gm
 
-        # sum of G+ + G- over each driven segment, the cells not stored being G_min pairs
-        seg_g = np.add.reduceat(gp + gm, seg_start) if seg_start.size else np.zeros(0)
-        self._pair_g_s = seg_g + (pair_ncols - seg_len) * 2.0 * self.g_min_s
-        self._pair_ncols = pair_ncols
         self.wraparound_gdiff_s = None
-        self._init_read_disturb(seg_len)
-        self.reset_counters()
+        self._finish(np.add.reduceat(gp + gm, seg_start) if seg_start.size else np.zeros(0), seg_len, pair_ncols)
         return self
 
     @classmethod
@@ -501,18 +479,9 @@ class Crossbar:
         if cfg.varied or not np.any(flat):
             return cls.from_weights(wraparound_weight_matrix(shape, k), cfg, mem)
         cols, offs, per_row = wraparound_structure(shape, k)
-        self = object.__new__(cls)
-        self.config, self.memristor = cfg, mem
         n = int(np.prod(shape))
-        self.n_in = self.n_out = n
-        self.g_min_s, self.g_max_s = 1.0 / mem.r_off_ohm, 1.0 / mem.r_on_ohm
-        w_abs_max = float(np.max(np.abs(flat)))
-        self.w_scale = float(cfg.w_scale) if cfg.w_scale > 0 else w_abs_max
-        if w_abs_max > self.w_scale * (1 + 1e-12):
-            raise ParameterError(f"weights: max |W| = {w_abs_max:g} exceeds w_scale = {self.w_scale:g}")
-        R, C = cfg.tile_rows, cfg.tile_cols
-        self.n_tile_rows = -(-n // R)
-        self.n_tile_cols = -(-n // C)
+        self = cls._new(cfg, mem, (n, n), float(np.max(np.abs(flat))))
+        C = cfg.tile_cols
 
         # (row, tile) routing pairs: runs of one column band within a row (rows hold per_row cells)
         total = cols.size
@@ -525,39 +494,62 @@ class Crossbar:
         pair_row = pair_first // per_row
         pair_tcol = tcol[pair_first]
         pair_nnz = np.diff(np.append(pair_first, total)).astype(np.int64)
-        tile_of_pair = (pair_row // R) * self.n_tile_cols + pair_tcol
-        tile_keys = np.unique(tile_of_pair)
-        self.tiles = np.stack([tile_keys // self.n_tile_cols, tile_keys % self.n_tile_cols], axis=1)
-        pair_tile = np.searchsorted(tile_keys, tile_of_pair)
-        self.tile_ncols = (np.minimum((self.tiles[:, 1] + 1) * C, self.n_out) - self.tiles[:, 1] * C
-                           ).astype(np.int64)
-        self._pair_ptr = np.zeros(n + 1, dtype=np.int64)
-        np.cumsum(np.bincount(pair_row, minlength=n), out=self._pair_ptr[1:])
-        self._pair_tile = pair_tile.astype(np.int64)
-        self._pair_nnz = pair_nnz
-        pair_ncols = self.tile_ncols[pair_tile]
+        pair_ncols = self._route(pair_row, pair_tcol, pair_nnz)
 
-        # one pair per offset, the expressions of from_weights on the kernel's weights
-        dg = self.g_max_s - self.g_min_s
-        gp_k = self.g_min_s + dg * np.maximum(flat, 0.0) / self.w_scale
-        gm_k = self.g_min_s + dg * np.maximum(-flat, 0.0) / self.w_scale
-        if cfg.levels:
-            gp_k = _quantise(gp_k, self.g_min_s, self.g_max_s, cfg.levels)
-            gm_k = _quantise(gm_k, self.g_min_s, self.g_max_s, cfg.levels)
+        # one pair per offset, the mapping of from_weights on the kernel's weights
+        gp_k, gm_k = _pair_conductances(flat, self.g_min_s, self.g_max_s, self.w_scale, cfg.levels)
         gdiff_k = gp_k - gm_k
         self.indptr = np.arange(n + 1, dtype=np.int64) * per_row
         self.indices = cols
         self.gp_s, self.gm_s, self.gdiff_s = gp_k[offs], gm_k[offs], gdiff_k[offs]
         self.fault_p = np.zeros(total, dtype=np.int8)
         self.fault_m = np.zeros(total, dtype=np.int8)
-        seg_g = np.add.reduceat((gp_k + gm_k)[offs], pair_first)
-        self._pair_g_s = seg_g + (pair_ncols - pair_nnz) * 2.0 * self.g_min_s
-        self._pair_ncols = pair_ncols
         # rows hold the same G+ - G- per offset until reads disturb them
         self.wraparound_gdiff_s = np.where(flat != 0, gdiff_k, 0.0).reshape(k.shape) if cfg.ideal else None
-        self._init_read_disturb(pair_nnz)
-        self.reset_counters()
+        self._finish(np.add.reduceat((gp_k + gm_k)[offs], pair_first), pair_nnz, pair_ncols)
         return self
+
+    # --- the steps both constructors share ----------------------------------------------
+    @classmethod
+    def _new(cls, cfg: CrossbarConfig, mem: MemristorParams, shape: tuple[int, int], w_abs_max: float
+             ) -> "Crossbar":
+        """A crossbar of ``shape`` with its device range and weight scale (max |W| when
+        ``cfg.w_scale`` is 0, 1 for an all-zero matrix), the tile grid not yet routed."""
+        self = object.__new__(cls)
+        self.config, self.memristor = cfg, mem
+        self.n_in, self.n_out = shape
+        self.g_min_s, self.g_max_s = 1.0 / mem.r_off_ohm, 1.0 / mem.r_on_ohm
+        self.w_scale = float(cfg.w_scale) if cfg.w_scale > 0 else (w_abs_max if w_abs_max > 0 else 1.0)
+        if w_abs_max > self.w_scale * (1 + 1e-12):
+            raise ParameterError(f"weights: max |W| = {w_abs_max:g} exceeds w_scale = {self.w_scale:g}")
+        self.n_tile_rows = -(-self.n_in // cfg.tile_rows)
+        self.n_tile_cols = -(-self.n_out // cfg.tile_cols)
+        return self
+
+    def _route(self, pair_row: NDArray[np.int64], pair_tcol: NDArray[np.int64], pair_nnz: NDArray[np.int64]
+               ) -> NDArray[np.int64]:
+        """The tiles and the (row, tile) routing pairs from each pair's row, tile column and
+        programmed cells (pairs in row order); returns each pair's columns on its tile."""
+        R, C = self.config.tile_rows, self.config.tile_cols
+        tile_of_pair = (pair_row // R) * self.n_tile_cols + pair_tcol
+        tile_keys = np.unique(tile_of_pair)
+        self.tiles = np.stack([tile_keys // self.n_tile_cols, tile_keys % self.n_tile_cols], axis=1)
+        pair_tile = np.searchsorted(tile_keys, tile_of_pair)
+        self.tile_ncols = (np.minimum((self.tiles[:, 1] + 1) * C, self.n_out) - self.tiles[:, 1] * C
+                           ).astype(np.int64)
+        self._pair_ptr = np.zeros(self.n_in + 1, dtype=np.int64)
+        np.cumsum(np.bincount(pair_row, minlength=self.n_in), out=self._pair_ptr[1:])
+        self._pair_tile = pair_tile.astype(np.int64)
+        self._pair_nnz = pair_nnz
+        return self.tile_ncols[pair_tile]
+
+    def _finish(self, seg_g: NDArray[np.float64], seg_len: NDArray[np.int64], pair_ncols: NDArray[np.int64]) -> None:
+        """Each driven segment's G+ + G- from ``seg_g`` over its ``seg_len`` stored cells (the
+        cells not stored being G_min pairs); read disturb and the counters set up."""
+        self._pair_g_s = seg_g + (pair_ncols - seg_len) * 2.0 * self.g_min_s
+        self._pair_ncols = pair_ncols
+        self._init_read_disturb(seg_len)
+        self.reset_counters()
 
     # --- geometry ------------------------------------------------------------------------
     @property

@@ -35,7 +35,6 @@ import ctypes
 import dataclasses
 import hashlib
 import itertools
-import math
 import os
 import re
 import shutil
@@ -54,9 +53,9 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import FMUError, MemslamError, ParameterError, StimulusError
+from .errors import FMUError, MemslamError, ParameterError
 from .io import atomic_path
-from .neuron import StepEnergy
+from .neuron import PopulationBase, StepEnergy
 from .params import MemristorParams, NeuronParams
 
 __all__ = ["build_fmu", "BuildResult", "find_toolchain", "Toolchain", "load_fmu", "TileFMU", "FMUPopulation",
@@ -688,7 +687,12 @@ def tile_fmu(n_neurons: int, fmu_dir: str | os.PathLike | None = None) -> Path:
     return path
 
 
-class FMUPopulation:
+def _fmu_array(block: int, doc: str) -> property:
+    """A state array of :class:`FMUPopulation` read from its FMUs' output ``block``, shaped."""
+    return property(lambda self: self._array(block).reshape(self.shape), doc=doc)
+
+
+class FMUPopulation(PopulationBase):
     """An MLIF population stepped through tile FMUs: the interface of :class:`hwsim.MLIFPopulation`.
 
     Parameters
@@ -719,17 +723,7 @@ class FMUPopulation:
                  memristor: MemristorParams | None = None, method: str = "incremental", *,
                  fmu: str | os.PathLike | None = None, fmu_dir: str | os.PathLike | None = None,
                  tile_neurons: int | None = None) -> None:
-        from .kernels import neuron_constants
-
-        self.shape = (int(shape),) if np.isscalar(shape) else tuple(int(s) for s in shape)
-        if not self.shape or any(s < 1 for s in self.shape):
-            raise ParameterError(f"FMUPopulation: shape must be positive, got {self.shape}")
-        self.neuron = neuron if neuron is not None else NeuronParams()
-        self.memristor = memristor if memristor is not None else MemristorParams()
-        if method not in FMU_METHODS:
-            raise ParameterError(f"FMUPopulation: unknown method {method!r} (choose from {', '.join(FMU_METHODS)})")
-        self.method = method
-        self.constants = neuron_constants(self.neuron, self.memristor)
+        self._setup("FMUPopulation", shape, neuron, memristor, method, FMU_METHODS)
         n = int(np.prod(self.shape))
         self._n = n
         if fmu is not None:
@@ -757,25 +751,7 @@ class FMUPopulation:
         self.steps = 0
         self._cache: dict = {}
 
-    # --- stepping -------------------------------------------------------------------------
-    def _current(self, current_a: ArrayLike) -> NDArray[np.float64]:
-        i = np.asarray(current_a, dtype=np.float64)
-        if i.shape != self.shape:
-            try:
-                i = np.broadcast_to(i, self.shape)
-            except ValueError:
-                raise StimulusError(f"current of shape {i.shape} does not match population shape {self.shape}") from None
-        i = np.ascontiguousarray(i).ravel()
-        if not math.isfinite(float(np.add.reduce(i))):
-            raise StimulusError("current contains non-finite values")
-        return i
-
-    def clock_flips(self, steps: int | None = None) -> bool:
-        """Whether the alternating reset's clock flips every orientation before step ``steps``
-        (the next step by default); each FMU flips its tile there."""
-        c, k = self.constants, self.steps if steps is None else steps
-        return bool(c.alternating and c.clock_steps > 0 and k > 0 and k % c.clock_steps == 0)
-
+    # --- stepping (the clock: PopulationBase.clock_flips; each FMU flips its tile there) ---
     def step(self, current_a: ArrayLike, spike_log: list | None = None) -> NDArray[np.bool_]:
         """Advance one step of ``neuron.dt_s`` with ``current_a`` (A) held; returns the cells
         that spiked. ``spike_log`` is MLIFPopulation's numpy-only option, refused here."""
@@ -810,21 +786,14 @@ class FMUPopulation:
         return self._n
 
     @property
-    def v_v(self) -> NDArray[np.float64]:
-        return self._array(VR.V).reshape(self.shape)
+    def tile_sizes(self) -> tuple[int, ...]:
+        """Cells of each FMU instance, in the order of the flat state (none once closed)."""
+        return tuple(hi - lo for lo, hi, _ in self._tiles)
 
-    @property
-    def phi_v_s(self) -> NDArray[np.float64]:
-        return self._array(VR.PHI).reshape(self.shape)
-
-    @property
-    def m_ohm(self) -> NDArray[np.float64]:
-        return self._array(VR.M).reshape(self.shape)
-
-    @property
-    def polarity(self) -> NDArray[np.float64]:
-        """Orientation (+1 / -1) of each memristor in its H-bridge."""
-        return self._array(VR.POLARITY).reshape(self.shape)
+    v_v = _fmu_array(VR.V, "Membrane voltages (V).")
+    phi_v_s = _fmu_array(VR.PHI, "Memristor flux (V s).")
+    m_ohm = _fmu_array(VR.M, "Memristance (ohm), eq. (11).")
+    polarity = _fmu_array(VR.POLARITY, "Orientation (+1 / -1) of each memristor in its H-bridge.")
 
     @property
     def spike_count(self) -> NDArray[np.int32]:

@@ -68,11 +68,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import ParameterError, StimulusError
-from .kernels import METHOD_CODES
+from .kernels import (INCREMENTAL_D_MAX, METHOD_CODES, SERIES_HG_MAX, SERIES_U_MAX, V_SNAP_V, NeuronState,
+                      neuron_constants, population_step, sum_of)
 from .memristor import m_from_flux
-from .params import MemristorParams, NeuronParams
+from .params import MemristorParams, NeuronParams, check_float_array
 
-__all__ = ["MLIFPopulation", "NeuronTrace", "StepEnergy", "simulate_neuron", "METHODS", "BACKENDS",
+__all__ = ["MLIFPopulation", "PopulationBase", "NeuronTrace", "StepEnergy", "simulate_neuron", "METHODS", "BACKENDS",
            "euler_stable_m_ohm"]
 
 METHODS = ("series", "incremental", "exact", "euler")
@@ -188,8 +189,6 @@ def _exact_numpy(st, i_a, npar: NeuronParams, mpar: MemristorParams, idx=None, s
 
 def _snap(st, i_a, idx) -> None:
     """A membrane without input below V_SNAP_V goes to 0 V (hwsim.kernels.V_SNAP_V)."""
-    from .kernels import V_SNAP_V
-
     v = st.v[idx]
     st.v[idx] = np.where((i_a[idx] == 0.0) & (np.abs(v) < V_SNAP_V), 0.0, v)
 
@@ -203,8 +202,6 @@ def _sync_numpy(st, npar: NeuronParams, mpar: MemristorParams, idx=slice(None)) 
 
 def _incremental_numpy(st, i_a, npar: NeuronParams, mpar: MemristorParams, spike_log=None):
     """Incremental step (hwsim.kernels.incremental_block in numpy). Returns the energies (J)."""
-    from .kernels import INCREMENTAL_D_MAX, V_SNAP_V
-
     dt, c, v_th = npar.dt_s, npar.c_f, npar.v_th_v
     a_c = dt / c
     vv, pp, ii, m, g, e, pol = st.v, st.phi, i_a, st.m, st.g, st.e, st.polarity
@@ -261,8 +258,6 @@ def _series_m_numpy(pp, vv, ii, h, pol, m_c, g_c, c, m02, k2, ron2, roff2, u_max
 
 def _series_numpy(st, i_a, npar: NeuronParams, mpar: MemristorParams, spike_log=None):
     """Series step (hwsim.kernels.series_block in numpy). Returns the energies (J)."""
-    from .kernels import SERIES_HG_MAX, SERIES_U_MAX, V_SNAP_V
-
     dt, c, v_th, v_reset = npar.dt_s, npar.c_f, npar.v_th_v, npar.v_reset_v
     a_c = dt / c
     m02, k2 = mpar.m0_ohm**2, 2.0 * mpar.k_ohm_per_c
@@ -358,8 +353,6 @@ def _euler_numpy(st, i_a, npar: NeuronParams, mpar: MemristorParams, spike_log=N
     st.phi[:] += st.polarity * v * dt  # dphi/dt = s V, with the same left-point rule
     spiked = v_new >= v_th
     e_rst = float(np.sum(np.where(spiked, 0.5 * c * (v_new**2 - v_reset**2), 0.0)))
-    from .kernels import V_SNAP_V
-
     quiet = (v == 0.0) & (i_a == 0.0)
     st.v[:] = np.where(spiked, v_reset, np.where((i_a == 0.0) & (np.abs(v_new) < V_SNAP_V), 0.0, v_new))
     if npar.reset == "alternating":
@@ -376,7 +369,50 @@ _NUMPY_KERNELS = {"exact": _exact_numpy, "incremental": _incremental_numpy, "eul
                   "series": _series_numpy}
 
 
-class MLIFPopulation:
+class PopulationBase:
+    """What :class:`MLIFPopulation` and :class:`hwsim.fmu.FMUPopulation` share: the shape,
+    the parameters and the integrator's name checked (named by ``who``), the constants of
+    the kernels, the alternating reset's clock, and a step's current shaped and checked."""
+
+    def _setup(self, who: str, shape: int | Sequence[int], neuron: NeuronParams | None,
+               memristor: MemristorParams | None, method: str, methods: Sequence[str]) -> None:
+        self.shape = (int(shape),) if np.isscalar(shape) else tuple(int(s) for s in shape)
+        if not self.shape or any(s < 1 for s in self.shape):
+            raise ParameterError(f"{who}: shape must be positive, got {self.shape}")
+        self.neuron = neuron if neuron is not None else NeuronParams()
+        self.memristor = memristor if memristor is not None else MemristorParams()
+        if method not in methods:
+            raise ParameterError(f"{who}: unknown method {method!r} (choose from {', '.join(methods)})")
+        self.method = method
+        self.constants = neuron_constants(self.neuron, self.memristor)
+
+    def clock_flips(self, steps: int | None = None) -> bool:
+        """Whether the alternating reset's clock flips every orientation before step ``steps``
+        (the next step by default)."""
+        c, k = self.constants, self.steps if steps is None else steps
+        return bool(c.alternating and c.clock_steps > 0 and k > 0 and k % c.clock_steps == 0)
+
+    def _shaped(self, current_a: ArrayLike) -> NDArray[np.float64]:
+        """``current_a`` as a flat contiguous float64 array of the population's size (not
+        tested for finiteness: :meth:`_current` does, and the compiled step)."""
+        i = np.asarray(current_a, dtype=np.float64)
+        if i.shape != self.shape:
+            try:
+                i = np.broadcast_to(i, self.shape)
+            except ValueError:
+                raise StimulusError(f"current of shape {i.shape} does not match population shape {self.shape}") from None
+        return np.ascontiguousarray(i).ravel()
+
+    def _current(self, current_a: ArrayLike) -> NDArray[np.float64]:
+        i = self._shaped(current_a)
+        # one reduction instead of an elementwise test: any NaN or inf makes the sum non-finite
+        # (compiled: a quarter of np.add.reduce's time on a pose-cell network)
+        if not math.isfinite(sum_of(i)):
+            raise StimulusError("current contains non-finite values")
+        return i
+
+
+class MLIFPopulation(PopulationBase):
     """A population of MLIF cells with per-cell membrane voltage and memristor state.
 
     Parameters
@@ -404,26 +440,16 @@ class MLIFPopulation:
     def __init__(self, shape: int | Sequence[int], neuron: NeuronParams | None = None,
                  memristor: MemristorParams | None = None, method: str = "series",
                  backend: str | None = None) -> None:
-        self.shape = (int(shape),) if np.isscalar(shape) else tuple(int(s) for s in shape)
-        if any(s < 1 for s in self.shape) or not self.shape:
-            raise ParameterError(f"MLIFPopulation: shape must be positive, got {self.shape}")
-        self.neuron = neuron if neuron is not None else NeuronParams()
-        self.memristor = memristor if memristor is not None else MemristorParams()
-        if method not in METHODS:
-            raise ParameterError(f"MLIFPopulation: unknown method {method!r} (choose from {', '.join(METHODS)})")
-        self.method = method
+        self._setup("MLIFPopulation", shape, neuron, memristor, method, METHODS)
         if backend is None:
             backend = "numba"
         if backend not in BACKENDS:
             raise ParameterError(f"MLIFPopulation: unknown backend {backend!r} (choose from {', '.join(BACKENDS)})")
         self.backend = backend
         n = int(np.prod(self.shape))
-        from .kernels import NeuronState, neuron_constants
-
         self._state = NeuronState(v=np.full(n, self.neuron.v_reset_v), phi=np.zeros(n),
                                   polarity=np.ones(n), m=np.empty(n), g=np.empty(n),
                                   e=np.empty(n), count=np.zeros(n, dtype=np.int32), first=np.full(n, np.nan))
-        self.constants = neuron_constants(self.neuron, self.memristor)
         self._sync()
         self.t_s = 0.0
         self.steps = 0
@@ -490,12 +516,6 @@ class MLIFPopulation:
         :meth:`record_steps` (and call :meth:`check_euler_stable` for Euler)."""
         return self._state
 
-    def clock_flips(self, steps: int | None = None) -> bool:
-        """Whether the alternating reset's clock flips every orientation before step ``steps``
-        (the next step by default)."""
-        c, k = self.constants, self.steps if steps is None else steps
-        return bool(c.alternating and c.clock_steps > 0 and k > 0 and k % c.clock_steps == 0)
-
     def record_steps(self, n_steps: int, last: StepEnergy, total: StepEnergy, spikes: int = 0) -> None:
         """Account ``n_steps`` steps made on :meth:`state` outside :meth:`step`:
         ``last`` is the energy of the last of them, ``total`` the new running total,
@@ -520,27 +540,6 @@ class MLIFPopulation:
                 f"(M = {m_min_ohm:.4g} ohm, C = {n.c_f:g} F; stable for M >= {limit:.4g} ohm): "
                 f"use method 'incremental' or 'exact'")
 
-    def _shaped(self, current_a: ArrayLike) -> NDArray[np.float64]:
-        """``current_a`` as a flat contiguous float64 array of the population's size (not
-        tested for finiteness: :meth:`_current` does, and the compiled step)."""
-        i = np.asarray(current_a, dtype=np.float64)
-        if i.shape != self.shape:
-            try:
-                i = np.broadcast_to(i, self.shape)
-            except ValueError:
-                raise StimulusError(f"current of shape {i.shape} does not match population shape {self.shape}") from None
-        return np.ascontiguousarray(i).ravel()
-
-    def _current(self, current_a: ArrayLike) -> NDArray[np.float64]:
-        i = self._shaped(current_a)
-        # one reduction instead of an elementwise test: any NaN or inf makes the sum non-finite
-        # (compiled: a quarter of np.add.reduce's time on a pose-cell network)
-        from .kernels import sum_of
-
-        if not math.isfinite(sum_of(i)):
-            raise StimulusError("current contains non-finite values")
-        return i
-
     def step(self, current_a: ArrayLike, spike_log: list | None = None) -> NDArray[np.bool_]:
         """Advance one step of ``neuron.dt_s`` with ``current_a`` (A) held constant.
 
@@ -562,8 +561,6 @@ class MLIFPopulation:
                 self.check_euler_stable(e[3])
                 e = e[:3]
         else:
-            from .kernels import population_step
-
             spiked = np.empty(self.shape, dtype=np.bool_)
             # the finiteness test, the step and the count in one compiled call (kernels.population_step)
             finite, e0, e1, e2, m_min, spikes = population_step(st, self._shaped(current_a), self.constants, flip,
@@ -583,12 +580,7 @@ class MLIFPopulation:
 
 
 def _check_stimulus(current_a: ArrayLike, dt_s: float) -> NDArray[np.float64]:
-    try:
-        i = np.asarray(current_a, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise StimulusError("current_a: not a numeric array") from None
-    if i.ndim != 1:
-        raise StimulusError(f"current_a: expected a 1-D array of samples, got shape {i.shape}")
+    i = check_float_array(current_a, "current_a", 1, "a 1-D array of samples", error=StimulusError)
     if i.size == 0:
         raise StimulusError("current_a: the stimulus is empty")
     if not np.all(np.isfinite(i)):

@@ -41,6 +41,7 @@ __all__ = [
     "check_integer",
     "integer_wanted",
     "check_vector3",
+    "check_float_array",
     "check_bool",
     "check_field",
 ]
@@ -112,6 +113,19 @@ def check_vector3(value: Any, what: str, *, nonneg: bool = False) -> tuple[float
     if len(vec) != 3 or not all(math.isfinite(v) and (v >= 0 or not nonneg) for v in vec):
         raise ParameterError(f"{what}: expected 3 finite numbers{' >= 0' if nonneg else ''}, got {value!r}")
     return vec  # type: ignore[return-value]
+
+
+def check_float_array(value: Any, what: str, ndim: int, expected: str, noun: str = "array",
+                      error: type[MemslamError] = ParameterError) -> np.ndarray:
+    """``value`` as a float64 array of ``ndim`` dimensions (``expected`` words them in the
+    error, ``noun`` names a value that is no array of numbers); ``error`` is the layer's."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise error(f"{what}: not a numeric {noun}") from None
+    if arr.ndim != ndim:
+        raise error(f"{what}: expected {expected}, got shape {arr.shape}")
+    return arr
 
 
 def check_bool(value: Any, what: str) -> bool:

@@ -442,14 +442,18 @@ def test_read_disturb_follows_eq11_per_row_read():
             np.testing.assert_allclose(g, expect, rtol=8 * U * (1 / g0.min()) ** 2 / (1 / g0.max()) ** 2, atol=0)
             assert np.all(g > g0)   # k < 0: every read lowers M
         np.testing.assert_array_equal(xb.gdiff_s[c], xb.gp_s[c] - xb.gm_s[c])
-    seg = np.add.reduceat(xb.gp_s + xb.gm_s, np.concatenate([[0], np.cumsum(xb._seg_len)[:-1]]))
-    seg += (xb._pair_ncols - xb._seg_len) * 2.0 * xb.g_min_s
-    np.testing.assert_allclose(xb._pair_g_s, seg, rtol=32 * U)
+    # the segments as the compiled read sees them: an unvaried crossbar stores a segment's
+    # programmed cells (pair_nnz), the others are G_min pairs
+    ra = xb.read_arrays()
+    assert not xb.config.varied
+    seg = np.add.reduceat(xb.gp_s + xb.gm_s, np.concatenate([[0], np.cumsum(ra.pair_nnz)[:-1]]))
+    seg += (ra.pair_ncols - ra.pair_nnz) * 2.0 * xb.g_min_s
+    np.testing.assert_allclose(ra.pair_g, seg, rtol=32 * U)
     # the next read prices the moved devices
     before = xb.counters().read_conductance_s.sum()
     xb.read_conductance([1])
-    pairs = slice(xb._pair_ptr[1], xb._pair_ptr[2])
-    assert xb.counters().read_conductance_s.sum() - before == pytest.approx(xb._pair_g_s[pairs].sum(), rel=1e-12)
+    pairs = slice(ra.pair_ptr[1], ra.pair_ptr[2])
+    assert xb.counters().read_conductance_s.sum() - before == pytest.approx(ra.pair_g[pairs].sum(), rel=1e-12)
 
 
 def test_read_disturb_of_an_unvaried_crossbar_moves_only_its_stored_cells():

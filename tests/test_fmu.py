@@ -350,7 +350,7 @@ def test_population_of_several_tiles(fmu_dir):
     """40 cells as tiles of 16, 16 and 8 (two FMUs built on demand), a 2-D shape."""
     ref = MLIFPopulation((5, 8), method="incremental")
     fmu = FMUPopulation((5, 8), method="incremental", fmu_dir=fmu_dir, tile_neurons=16)
-    assert [hi - lo for lo, hi, _ in fmu._tiles] == [16, 16, 8]
+    assert fmu.tile_sizes == (16, 16, 8)
     for cur in random_currents(300, 40, seed=9):
         cur = cur.reshape(5, 8)
         assert np.array_equal(ref.step(cur), fmu.step(cur))
