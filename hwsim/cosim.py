@@ -40,6 +40,7 @@ from .errors import ParameterError, StimulusError
 from .fmu import VR, TileInstance, load_fmu
 from .io import atomic_write_text
 from .params import MemristorParams, NeuronParams
+from .spikes import read_input_text
 
 __all__ = ["read_stimulus", "run_cosim", "CosimResult", "write_results", "write_spike_events",
            "COSIM_FORMAT", "CROSSBAR_TARGET_A"]
@@ -57,12 +58,7 @@ def read_stimulus(path: str | os.PathLike, tile_sizes: Sequence[int]) -> tuple[N
     file and line.
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise StimulusError(f"{p}: stimulus file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise StimulusError(f"{p}: cannot read the stimulus file: {exc}") from None
+    text = read_input_text(p, "stimulus file")
     rows = [(no, rec) for no, rec in enumerate(csv.reader(text.splitlines()), start=1)
             if rec and any(c.strip() for c in rec)]
     if not rows or rows[0][1][0].strip().lower() != "time_s":
@@ -191,21 +187,8 @@ def run_cosim(fmus: Sequence[str | os.PathLike], *, duration_s: float, tiles: in
     """
     neuron = neuron if neuron is not None else NeuronParams()
     memristor = memristor if memristor is not None else MemristorParams()
-    paths = [Path(f) for f in fmus]
-    if not paths:
-        raise ParameterError("give at least one --fmu")
-    if tiles is not None:
-        if isinstance(tiles, bool) or not isinstance(tiles, int) or not 1 <= tiles <= 1024:
-            raise ParameterError(f"--tiles must be an integer in 1..1024, got {tiles!r}")
-        if len(paths) != 1:
-            raise ParameterError("--tiles instantiates one FMU several times: give a single --fmu")
-        paths = paths * tiles
-    if not (isinstance(bias_a, (int, float)) and math.isfinite(bias_a)):
-        raise ParameterError(f"--bias-a must be a finite number, got {bias_a!r}")
-    if not (isinstance(v_read_v, (int, float)) and math.isfinite(v_read_v) and v_read_v > 0):
-        raise ParameterError(f"--v-read-v must be a positive number, got {v_read_v!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ParameterError(f"--seed must be an integer >= 0, got {seed!r}")
+    paths = _tile_paths(fmus, tiles)
+    _check_drive(bias_a, v_read_v, seed)
     h = neuron.dt_s if step_s is None else step_s
     k_per = _whole(h, neuron.dt_s, "--step-s", "dt")
     h = k_per * neuron.dt_s
@@ -216,62 +199,14 @@ def run_cosim(fmus: Sequence[str | os.PathLike], *, duration_s: float, tiles: in
             loaded[p] = load_fmu(p)
     sizes = [loaded[p].n_neurons for p in paths]
     stim_t, stim = (None, None) if stimulus is None else read_stimulus(stimulus, sizes)
-    total = sum(sizes)
-    edges = np.cumsum([0] + sizes)
-    xb = None
-    xb_info = None
-    if crossbar:
-        from .crossbar import Crossbar, CrossbarConfig
-
-        w = np.random.default_rng(seed).uniform(-1.0, 1.0, size=(total, total))
-        tile = sizes[0] if len(set(sizes)) == 1 else 64
-        xb = Crossbar.from_weights(w, CrossbarConfig(tile_rows=tile, tile_cols=tile), memristor)
-        diff = xb.effective_weights().toarray() * xb.gain_s_per_weight  # G+ - G- (S)
-        worst = v_read_v * max(float(np.max(np.maximum(diff, 0).sum(axis=0))),
-                               float(np.max(np.maximum(-diff, 0).sum(axis=0))))
-        gain = CROSSBAR_TARGET_A / worst if worst > 0 else 1.0
-        xb.read_conductance(np.zeros(0, dtype=np.int64))  # compile (or load) the read before the clock runs
-        xb.reset_counters()
-        xb_info = {"seed": seed, "weights": "uniform(-1, 1)", "v_read_v": float(v_read_v), "gain": gain,
-                   "target_a": CROSSBAR_TARGET_A, "tiles": xb.n_tiles}
+    xb, gain, xb_info = _random_crossbar(sizes, seed, v_read_v, memristor) if crossbar else (None, 1.0, None)
+    drive = _Drive(bias_a, np.cumsum([0] + sizes), stim_t, stim, xb, gain, v_read_v)
     insts: list[TileInstance] = []
     try:
         for k, p in enumerate(paths):
             insts.append(loaded[p].instantiate(f"tile{k}", neuron, memristor, method))
         used_method = insts[0].method
-        spikes = np.zeros((n_steps, len(paths)), dtype=np.int64)
-        energy = np.zeros((n_steps, len(paths), len(_ENERGY_KEYS)))
-        counts = [np.zeros(n, dtype=np.int64) for n in sizes]
-        events: list[tuple[int, int, int, int, float]] = []
-        all_counts = np.zeros(total, dtype=np.int64)
-        current = np.zeros(total)
-        row = 0
-        t0 = time.perf_counter()
-        for k in range(n_steps):
-            t = k * h
-            current[:] = bias_a
-            if stim is not None:
-                while row + 1 < stim_t.size and stim_t[row + 1] <= t + 1e-9 * h:
-                    row += 1
-                for q in range(len(paths)):
-                    current[edges[q]:edges[q + 1]] += stim[q][row]
-            if xb is not None:
-                rows = np.repeat(np.arange(total), all_counts)
-                current += gain * v_read_v * xb.read_conductance(rows)
-                np.maximum(current, 0.0, out=current)
-            for q, inst in enumerate(insts):
-                c = inst.step(current[edges[q]:edges[q + 1]], h)
-                all_counts[edges[q]:edges[q + 1]] = c
-                e = inst.get_real(range(VR.E_SOURCE, VR.E_RESET + 1))
-                energy[k, q] = e
-                s = int(c.sum())
-                spikes[k, q] = s
-                if s:
-                    counts[q] += c
-                    off = inst.get_array(VR.SPIKE_OFFSET)
-                    for j in np.flatnonzero(c):
-                        events.append((k, q, int(j), int(c[j]), float(off[j])))
-        wall = time.perf_counter() - t0
+        spikes, energy, counts, events, wall = _step_tiles(insts, drive, n_steps, h, sizes)
         tile_counters = [inst.counters() for inst in insts]
     finally:
         for inst in insts:
@@ -288,6 +223,104 @@ def run_cosim(fmus: Sequence[str | os.PathLike], *, duration_s: float, tiles: in
                        clock_ticks=[c["clock_ticks"] for c in tile_counters],
                        toggles=[c["toggles"] for c in tile_counters],
                        stimulus=None if stimulus is None else str(stimulus), crossbar=xb_info, bias_a=float(bias_a))
+
+
+def _tile_paths(fmus: Sequence[str | os.PathLike], tiles: int | None) -> list[Path]:
+    """The FMU of each tile: the ones given, or ``tiles`` instances of the single one."""
+    paths = [Path(f) for f in fmus]
+    if not paths:
+        raise ParameterError("give at least one --fmu")
+    if tiles is not None:
+        if isinstance(tiles, bool) or not isinstance(tiles, int) or not 1 <= tiles <= 1024:
+            raise ParameterError(f"--tiles must be an integer in 1..1024, got {tiles!r}")
+        if len(paths) != 1:
+            raise ParameterError("--tiles instantiates one FMU several times: give a single --fmu")
+        paths = paths * tiles
+    return paths
+
+
+def _check_drive(bias_a: float, v_read_v: float, seed: int) -> None:
+    if not (isinstance(bias_a, (int, float)) and math.isfinite(bias_a)):
+        raise ParameterError(f"--bias-a must be a finite number, got {bias_a!r}")
+    if not (isinstance(v_read_v, (int, float)) and math.isfinite(v_read_v) and v_read_v > 0):
+        raise ParameterError(f"--v-read-v must be a positive number, got {v_read_v!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ParameterError(f"--seed must be an integer >= 0, got {seed!r}")
+
+
+def _random_crossbar(sizes: Sequence[int], seed: int, v_read_v: float, memristor: MemristorParams):
+    """The seeded uniform(-1, 1) crossbar over all the tiles' neurons, the conveyor gain that
+    maps its largest possible column current onto CROSSBAR_TARGET_A, and its description."""
+    from .crossbar import Crossbar, CrossbarConfig
+
+    total = sum(sizes)
+    w = np.random.default_rng(seed).uniform(-1.0, 1.0, size=(total, total))
+    tile = sizes[0] if len(set(sizes)) == 1 else 64
+    xb = Crossbar.from_weights(w, CrossbarConfig(tile_rows=tile, tile_cols=tile), memristor)
+    diff = xb.effective_weights().toarray() * xb.gain_s_per_weight  # G+ - G- (S)
+    worst = v_read_v * max(float(np.max(np.maximum(diff, 0).sum(axis=0))),
+                           float(np.max(np.maximum(-diff, 0).sum(axis=0))))
+    gain = CROSSBAR_TARGET_A / worst if worst > 0 else 1.0
+    xb.read_conductance(np.zeros(0, dtype=np.int64))  # compile (or load) the read before the clock runs
+    xb.reset_counters()
+    info = {"seed": seed, "weights": "uniform(-1, 1)", "v_read_v": float(v_read_v), "gain": gain,
+            "target_a": CROSSBAR_TARGET_A, "tiles": xb.n_tiles}
+    return xb, gain, info
+
+
+@dataclass
+class _Drive:
+    """The currents of a communication step: the bias, the stimulus row held since its time,
+    the crossbar read of the last step's spikes (gain x V_read x sum(G+ - G-)), clipped at 0 A."""
+
+    bias_a: float
+    edges: NDArray[np.int64]          # tile q's neurons are edges[q]:edges[q + 1]
+    stim_t: NDArray[np.float64] | None
+    stim: list[NDArray] | None
+    xb: Any
+    gain: float
+    v_read_v: float
+    row: int = 0
+
+    def fill(self, current: NDArray[np.float64], t: float, h: float, last_counts: NDArray[np.int64]) -> None:
+        current[:] = self.bias_a
+        if self.stim is not None:
+            while self.row + 1 < self.stim_t.size and self.stim_t[self.row + 1] <= t + 1e-9 * h:
+                self.row += 1
+            for q in range(len(self.stim)):
+                current[self.edges[q]:self.edges[q + 1]] += self.stim[q][self.row]
+        if self.xb is not None:
+            rows = np.repeat(np.arange(current.size), last_counts)
+            current += self.gain * self.v_read_v * self.xb.read_conductance(rows)
+            np.maximum(current, 0.0, out=current)
+
+
+def _step_tiles(insts: Sequence[TileInstance], drive: _Drive, n_steps: int, h: float, sizes: Sequence[int]):
+    """The timed loop: ``n_steps`` communication steps of every tile. Returns the spikes per
+    step and tile, the energies since the start, each neuron's spike count, the events and
+    the wall time (s)."""
+    edges = drive.edges
+    spikes = np.zeros((n_steps, len(insts)), dtype=np.int64)
+    energy = np.zeros((n_steps, len(insts), len(_ENERGY_KEYS)))
+    counts = [np.zeros(n, dtype=np.int64) for n in sizes]
+    events: list[tuple[int, int, int, int, float]] = []
+    all_counts = np.zeros(int(edges[-1]), dtype=np.int64)
+    current = np.zeros(int(edges[-1]))
+    t0 = time.perf_counter()
+    for k in range(n_steps):
+        drive.fill(current, k * h, h, all_counts)
+        for q, inst in enumerate(insts):
+            c = inst.step(current[edges[q]:edges[q + 1]], h)
+            all_counts[edges[q]:edges[q + 1]] = c
+            energy[k, q] = inst.get_real(range(VR.E_SOURCE, VR.E_RESET + 1))
+            s = int(c.sum())
+            spikes[k, q] = s
+            if s:
+                counts[q] += c
+                off = inst.get_array(VR.SPIKE_OFFSET)
+                for j in np.flatnonzero(c):
+                    events.append((k, q, int(j), int(c[j]), float(off[j])))
+    return spikes, energy, counts, events, time.perf_counter() - t0
 
 
 def write_results(result: CosimResult, path: str | os.PathLike) -> Path:

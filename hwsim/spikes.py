@@ -12,7 +12,7 @@ from numpy.typing import ArrayLike, NDArray
 from .errors import ParameterError, StimulusError
 from .params import check_number
 
-__all__ = ["random_spike_train", "read_spike_csv", "spike_steps"]
+__all__ = ["random_spike_train", "read_spike_csv", "spike_steps", "read_input_text"]
 
 
 def random_spike_train(n_rows: int, duration_s: float, dt_s: float, rate_hz: float, seed: int
@@ -28,15 +28,21 @@ def random_spike_train(n_rows: int, duration_s: float, dt_s: float, rate_hz: flo
     return k * dt_s, r.astype(np.int64)
 
 
+def read_input_text(path: str | Path, what: str) -> str:
+    """The UTF-8 text of a stimulus input; a missing or unreadable file is a StimulusError naming ``what``."""
+    p = Path(path)
+    try:
+        return p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise StimulusError(f"{p}: {what} not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise StimulusError(f"{p}: cannot read the {what}: {exc}") from None
+
+
 def read_spike_csv(path: str | Path, n_rows: int) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """Spikes from a CSV of ``time_s,row`` (header optional), times non-decreasing."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise StimulusError(f"{p}: spike file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise StimulusError(f"{p}: cannot read the spike file: {exc}") from None
+    text = read_input_text(p, "spike file")
     times, rows = [], []
     for lineno, rec in enumerate(csv.reader(text.splitlines()), start=1):
         if not rec or all(not c.strip() for c in rec):
