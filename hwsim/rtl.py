@@ -51,6 +51,7 @@ __all__ = [
     "EventCounterModel",
     "router_state_bits",
     "clog2",
+    "stimulus_cycles",
 ]
 
 RATE_W, FRAC = 26, 24  # the router's default word: 2 integer bits (sign and one), 24 fractional
@@ -154,6 +155,18 @@ def float_router_shifts(rates: ArrayLike, n_steps: int, phase: ArrayLike | None 
 # ---------------------------------------------------------------------------------------
 # The router at the level of neuron steps
 # ---------------------------------------------------------------------------------------
+
+
+def stimulus_cycles(stimulus: Mapping[str, Sequence[Any]], inputs: Sequence[str], where: str = "") -> int:
+    """The cycles of a stimulus (input port -> one value a cycle): every port named must be
+    an input and all must be as long; else a ParameterError (``where`` prefixes it)."""
+    unknown = sorted(set(stimulus) - set(inputs))
+    if unknown:
+        raise ParameterError(f"{where}stimulus for unknown input {unknown[0]!r} (inputs: {', '.join(inputs)})")
+    lengths = {len(v) for v in stimulus.values()}
+    if len(lengths) != 1:
+        raise ParameterError(f"{where}stimulus ports of different lengths {sorted(lengths)}")
+    return lengths.pop()
 
 class RouterModel:
     """The event router of one network per neuron step: rates and phases, nothing else.
@@ -298,13 +311,7 @@ class _CycleModel:
         are 0). Returns each output port as an int64 array of n values."""
         ins, outs = self.ports()
         names = [n for n, _ in ins]
-        unknown = sorted(set(stimulus) - set(names))
-        if unknown:
-            raise ParameterError(f"{self.module}: unknown input {unknown[0]!r} (inputs: {', '.join(names)})")
-        lengths = {len(v) for v in stimulus.values()}
-        if len(lengths) != 1:
-            raise ParameterError(f"{self.module}: stimulus ports of different lengths {sorted(lengths)}")
-        n = lengths.pop()
+        n = stimulus_cycles(stimulus, names, f"{self.module}: ")
         cols = {k: stimulus[k] for k in names if k in stimulus}
         result = {name: np.zeros(n, dtype=np.int64) for name, _ in outs}
         for t in range(n):

@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 
 from .errors import ParameterError, RtlToolError
 from .io import atomic_write_text
+from .rtl import stimulus_cycles
 
 __all__ = [
     "MODULES",
@@ -204,13 +205,7 @@ def _pack_stimulus(inputs: Ports, stimulus: Mapping[str, Sequence[int]], n: int)
 def run_testbench(exe: str | os.PathLike, inputs: Ports, outputs: Ports, stimulus: Mapping[str, Sequence[int]],
                   workdir: str | os.PathLike) -> dict[str, NDArray[np.int64]]:
     """Run a compiled testbench on ``stimulus`` (input port -> n ints; missing ports 0)."""
-    unknown = sorted(set(stimulus) - {n for n, _ in inputs})
-    if unknown:
-        raise ParameterError(f"stimulus for unknown input {unknown[0]!r}")
-    lengths = {len(v) for v in stimulus.values()}
-    if len(lengths) != 1:
-        raise ParameterError(f"stimulus ports of different lengths {sorted(lengths)}")
-    n = lengths.pop()
+    n = stimulus_cycles(stimulus, [name for name, _ in inputs])
     wd = Path(workdir)
     stim, out = wd / "stim.hex", wd / "out.hex"
     stim.write_text("\n".join(_pack_stimulus(inputs, stimulus, n)) + "\n", encoding="ascii")

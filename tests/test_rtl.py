@@ -40,6 +40,13 @@ def _mismatches(expected: dict, got: dict) -> str:
     return "; ".join(msgs)
 
 
+def _rtl_outputs(m, stim: dict, tmp_path) -> dict:
+    """The RTL of model ``m`` (compiled without a warning) on ``stim``: every output of every cycle."""
+    exe, warnings = rtl_tools.compile_testbench(m.module, m.verilog_params(), *m.ports(), tmp_path)
+    assert warnings == ""
+    return rtl_tools.run_testbench(exe, *m.ports(), stim, tmp_path)
+
+
 def _bits(rng, n, p):
     return (rng.random(n) < p).astype(np.int64)
 
@@ -268,9 +275,7 @@ def test_aer_encoder_rtl_matches_model(tmp_path, n, depth, cnt_w, seed):
     m = rtl.AerEncoderModel(n=n, depth=depth, cnt_w=cnt_w)
     stim = encoder_stimulus(m, N_CYCLES, seed)
     probe = _encoder_probe(rtl.AerEncoderModel(n=n, depth=depth, cnt_w=cnt_w), stim)
-    exe, warnings = rtl_tools.compile_testbench(m.module, m.verilog_params(), *m.ports(), tmp_path)
-    assert warnings == ""
-    got = rtl_tools.run_testbench(exe, *m.ports(), stim, tmp_path)
+    got = _rtl_outputs(m, stim, tmp_path)
     exp = probe["expected"]
     assert _mismatches(exp, got) == ""
     # the corners were reached
@@ -340,9 +345,7 @@ def test_event_router_rtl_matches_model(tmp_path, shape, rate_w, frac, seed):
     m = rtl.EventRouterModel(shape, rate_w, frac)
     stim = router_stimulus(m, N_CYCLES, seed)
     exp = m.run(stim)
-    exe, warnings = rtl_tools.compile_testbench(m.module, m.verilog_params(), *m.ports(), tmp_path)
-    assert warnings == ""
-    got = rtl_tools.run_testbench(exe, *m.ports(), stim, tmp_path)
+    got = _rtl_outputs(m, stim, tmp_path)
     assert _mismatches(exp, got) == ""
     # the corners were reached
     accepted = (stim["in_valid"] == 1) & (exp["in_ready"] == 1)
@@ -408,9 +411,7 @@ def test_event_counter_rtl_matches_model(tmp_path, n_tiles, cnt_w, inc_w, seed):
     m = rtl.EventCounterModel(n_tiles, cnt_w, inc_w)
     stim = counter_stimulus(m, N_CYCLES, seed)
     exp = m.run(stim)
-    exe, warnings = rtl_tools.compile_testbench(m.module, m.verilog_params(), *m.ports(), tmp_path)
-    assert warnings == ""
-    got = rtl_tools.run_testbench(exe, *m.ports(), stim, tmp_path)
+    got = _rtl_outputs(m, stim, tmp_path)
     assert _mismatches(exp, got) == ""
     valid = exp["rd_valid"] == 1
     assert (valid & (exp["rd_data"] > 0)).sum() > 1000, "counts read"
