@@ -60,13 +60,20 @@ from brian2 import NeuronGroup, SpikeMonitor, amp, farad, ohm, second, volt
 # the exact path of one step from (v0, phi0), at most one reset: hwsim.kernels.exact_cell
 # ---------------------------------------------------------------------------------------
 
-_EXACT_STEP = """
-ms = sqrt(clip(M02 + k2*phi0, Ron2, Roff2))
-fp = dt*(v0 + 0.5*(I*ms - v0)*dt/(ms*C))
-mm = sqrt(clip(M02 + k2*(phi0 + 0.5*fp), Ron2, Roff2))
-tau = mm*C
-vinf = I*mm
-av = v0 - vinf
+def _segment(v0: str, phi0: str, h: str, n: str = "") -> str:
+    """Brian2 code of a segment of ``h`` from (``v0``, ``phi0``), as exact_cell places it: M at
+    the start (ms), the predicted flux (fp), M at its midpoint (mm), tau, V_inf and V - V_inf
+    (av); ``n`` suffixes the names (a second segment's)."""
+    return f"""
+ms{n} = sqrt(clip(M02 + k2*{phi0}, Ron2, Roff2))
+fp{n} = {h}*({v0} + 0.5*(I*ms{n} - {v0})*{h}/(ms{n}*C))
+mm{n} = sqrt(clip(M02 + k2*({phi0} + 0.5*fp{n}), Ron2, Roff2))
+tau{n} = mm{n}*C
+vinf{n} = I*mm{n}
+av{n} = {v0} - vinf{n}"""
+
+
+_EXACT_STEP = _segment("v0", "phi0", "dt") + """
 ome = -expm1(-dt/tau)
 vfull = vinf + av*(1 - ome)
 spk = int(vfull >= V_th or v0 >= V_th)
@@ -77,13 +84,7 @@ ome1 = -expm1(-h1/tau)
 flux1 = vinf*h1 + av*tau*ome1
 v1 = vinf + av*(1 - ome1)
 p1 = phi0 + flux1
-h2 = dt - h1
-ms2 = sqrt(clip(M02 + k2*p1, Ron2, Roff2))
-fp2 = h2*(V_reset + 0.5*(I*ms2 - V_reset)*h2/(ms2*C))
-mm2 = sqrt(clip(M02 + k2*(p1 + 0.5*fp2), Ron2, Roff2))
-tau2 = mm2*C
-vinf2 = I*mm2
-av2 = V_reset - vinf2
+h2 = dt - h1""" + _segment("V_reset", "p1", "h2", "2") + """
 ome2 = -expm1(-h2/tau2)
 v2 = vinf2 + av2*(1 - ome2)
 flux2 = vinf2*h2 + av2*tau2*ome2
@@ -93,14 +94,14 @@ nspk += spk
 ntwice += spk*int(v2 >= V_th)
 """
 
-# the carried values of the incremental path, from the flux (hwsim.kernels._sync_one)
+# the carried values of the incremental path, from the flux (hwsim.kernels.sync_cache, one cell)
 _SYNC = """
 m = sqrt(clip(M02 + k2*phi, Ron2, Roff2))
 g = 1/m
 dec = exp(-dt/(m*C))
 """
 
-# the incremental pass (hwsim.kernels._incremental_update, polarity +1: the paper's reset)
+# the incremental pass (one cell of hwsim.kernels.incremental_block, polarity +1: the paper's reset)
 _INCREMENTAL_PASS = """
 v0 = v
 phi0 = phi
@@ -127,13 +128,7 @@ dec = e1
 # the exact integrator's pass over every cell (hwsim.kernels.exact_cell without a spike)
 _EXACT_PASS = """
 v0 = v
-phi0 = phi
-ms = sqrt(clip(M02 + k2*phi, Ron2, Roff2))
-fp = dt*(v + 0.5*(I*ms - v)*dt/(ms*C))
-mm = sqrt(clip(M02 + k2*(phi + 0.5*fp), Ron2, Roff2))
-tau = mm*C
-vinf = I*mm
-av = v - vinf
+phi0 = phi""" + _segment("v", "phi", "dt") + """
 ome = -expm1(-dt/tau)
 v_end = vinf + av*(1 - ome)
 crossed = v_end >= V_th or v >= V_th
