@@ -24,7 +24,7 @@ import tempfile
 from pathlib import Path
 
 from .errors import MemslamError, ParameterError
-from .io import MARKER, is_memslam_folder
+from .io import check_replaceable_folder
 
 __all__ = ["read_text", "check_input_file", "check_output_file", "check_output_folder", "probe_writable",
            "memory_total_bytes", "check_memory", "check_disk", "check_time", "format_bytes", "format_seconds",
@@ -123,14 +123,8 @@ def check_output_folder(path: str | os.PathLike, *, force: bool, what: str = "ou
     if not str(path).strip():
         raise MemslamError(f"{path!r}: expected a folder name for the {what}")
     parent = _check_parent(p)
-    if p.exists() and not p.is_dir():
-        raise MemslamError(f"{p}: exists and is not a folder")
-    if p.is_dir() and any(p.iterdir()):
-        if not force:
-            raise MemslamError(f"{p}: folder exists and is not empty (use --force to replace it)")
-        if not is_memslam_folder(p):
-            raise MemslamError(f"{p}: folder was not written by memslam (no {MARKER} file in it), so --force "
-                               "does not replace it: move it away or choose another folder")
+    check_replaceable_folder(p, force, MemslamError, how="use --force to replace it",
+                             refused="--force does not replace it: move it away or choose another folder")
     probe_writable(parent, str(p))
     return p
 

@@ -30,7 +30,7 @@ from typing import Any, Iterator
 from .errors import MemslamError, Terminated
 
 __all__ = ["MARKER", "atomic_path", "atomic_write_text", "atomic_write_bytes", "atomic_dir", "is_memslam_folder",
-           "terminate_as_interrupt", "dumps_json", "file_mode", "folder_mode"]
+           "terminate_as_interrupt", "dumps_json", "file_mode", "folder_mode", "check_replaceable_folder"]
 
 #: the file that marks a folder as written by memslam (what ``--force`` may replace)
 MARKER = ".memslam"
@@ -133,6 +133,19 @@ def is_memslam_folder(path: str | os.PathLike) -> bool:
     return (Path(path) / MARKER).is_file()
 
 
+def check_replaceable_folder(dest: Path, replace: bool, error: type[MemslamError], *, how: str, refused: str) -> None:
+    """``dest`` is no file, and a non-empty folder there is replaced only with ``replace``
+    (``how`` says how to ask for it) and only if memslam wrote it (``refused`` says what
+    then happens); else ``error``."""
+    if dest.exists() and not dest.is_dir():
+        raise error(f"{dest}: exists and is not a folder")
+    if dest.is_dir() and any(dest.iterdir()):
+        if not replace:
+            raise error(f"{dest}: folder exists and is not empty ({how})")
+        if not is_memslam_folder(dest):
+            raise error(f"{dest}: folder was not written by memslam (no {MARKER} file in it), so {refused}")
+
+
 @contextlib.contextmanager
 def atomic_dir(path: str | os.PathLike, overwrite: bool = False, *,
                error: type[MemslamError] = MemslamError, kind: str = "output") -> Iterator[Path]:
@@ -148,14 +161,8 @@ def atomic_dir(path: str | os.PathLike, overwrite: bool = False, *,
     parent = _parent(dest)
     if not parent.is_dir():
         raise error(f"{dest}: folder {parent} does not exist")
-    if dest.exists() and not dest.is_dir():
-        raise error(f"{dest}: exists and is not a folder")
-    if dest.is_dir() and any(dest.iterdir()):
-        if not overwrite:
-            raise error(f"{dest}: folder exists and is not empty (overwrite=True replaces it)")
-        if not is_memslam_folder(dest):
-            raise error(f"{dest}: folder was not written by memslam (no {MARKER} file in it), so it is not "
-                        "replaced: move it away or choose another name")
+    check_replaceable_folder(dest, overwrite, error, how="overwrite=True replaces it",
+                             refused="it is not replaced: move it away or choose another name")
     with terminate_as_interrupt():
         try:
             tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", suffix=".tmp", dir=parent))

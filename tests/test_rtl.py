@@ -40,11 +40,15 @@ def _mismatches(expected: dict, got: dict) -> str:
     return "; ".join(msgs)
 
 
-def _rtl_outputs(m, stim: dict, tmp_path) -> dict:
-    """The RTL of model ``m`` (compiled without a warning) on ``stim``: every output of every cycle."""
+def _assert_rtl_matches(m, stim: dict, tmp_path, exp: dict | None = None) -> dict:
+    """The RTL of model ``m``, compiled without a warning, gives on ``stim`` every output of
+    every cycle that ``exp`` holds (the model's own run by default); returns ``exp``."""
+    exp = m.run(stim) if exp is None else exp
     exe, warnings = rtl_tools.compile_testbench(m.module, m.verilog_params(), *m.ports(), tmp_path)
     assert warnings == ""
-    return rtl_tools.run_testbench(exe, *m.ports(), stim, tmp_path)
+    got = rtl_tools.run_testbench(exe, *m.ports(), stim, tmp_path)
+    assert _mismatches(exp, got) == ""
+    return exp
 
 
 def _bits(rng, n, p):
@@ -275,9 +279,7 @@ def test_aer_encoder_rtl_matches_model(tmp_path, n, depth, cnt_w, seed):
     m = rtl.AerEncoderModel(n=n, depth=depth, cnt_w=cnt_w)
     stim = encoder_stimulus(m, N_CYCLES, seed)
     probe = _encoder_probe(rtl.AerEncoderModel(n=n, depth=depth, cnt_w=cnt_w), stim)
-    got = _rtl_outputs(m, stim, tmp_path)
-    exp = probe["expected"]
-    assert _mismatches(exp, got) == ""
+    exp = _assert_rtl_matches(m, stim, tmp_path, probe["expected"])
     # the corners were reached
     stalled = (exp["out_valid"] == 1) & (stim["out_ready"] == 0)
     assert stalled.sum() > 1000, "back-pressure"
@@ -344,9 +346,7 @@ def router_stimulus(m: rtl.EventRouterModel, n: int, seed: int) -> dict:
 def test_event_router_rtl_matches_model(tmp_path, shape, rate_w, frac, seed):
     m = rtl.EventRouterModel(shape, rate_w, frac)
     stim = router_stimulus(m, N_CYCLES, seed)
-    exp = m.run(stim)
-    got = _rtl_outputs(m, stim, tmp_path)
-    assert _mismatches(exp, got) == ""
+    exp = _assert_rtl_matches(m, stim, tmp_path)
     # the corners were reached
     accepted = (stim["in_valid"] == 1) & (exp["in_ready"] == 1)
     for ax, (a, s) in enumerate((("in_x", "shift_x"), ("in_y", "shift_y"), ("in_z", "shift_z"))):
@@ -410,9 +410,7 @@ def counter_stimulus(m: rtl.EventCounterModel, n: int, seed: int) -> dict:
 def test_event_counter_rtl_matches_model(tmp_path, n_tiles, cnt_w, inc_w, seed):
     m = rtl.EventCounterModel(n_tiles, cnt_w, inc_w)
     stim = counter_stimulus(m, N_CYCLES, seed)
-    exp = m.run(stim)
-    got = _rtl_outputs(m, stim, tmp_path)
-    assert _mismatches(exp, got) == ""
+    exp = _assert_rtl_matches(m, stim, tmp_path)
     valid = exp["rd_valid"] == 1
     assert (valid & (exp["rd_data"] > 0)).sum() > 1000, "counts read"
     if cnt_w < 16:
