@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .neuron import StepEnergy
-from .params import MemristorParams, NeuronParams
+from .params import MemristorParams, NeuronParams, check_integer
 from .spice import SpiceOptions, detect_resets, run_deck
 from .tile_deck import TileDrive, tile_deck, tile_options
 from .tile_twin import TileResult
@@ -38,23 +38,52 @@ def charge_at(t_s: NDArray, i_a: NDArray, at_s: NDArray) -> NDArray[np.float64]:
 
 def simulate_tile_spice(gp_s: ArrayLike, gm_s: ArrayLike, counts: ArrayLike, *, drive: TileDrive | None = None,
                         neuron: NeuronParams | None = None, memristor: MemristorParams | None = None,
-                        options: SpiceOptions | None = None, stats: dict[str, float] | None = None
-                        ) -> TileResult:
+                        options: SpiceOptions | None = None, stats: dict[str, float] | None = None,
+                        columns_per_deck: int | None = None) -> TileResult:
     """The same tile in ngspice; energies integrated from element voltages and currents.
 
-    ``stats``, when given, receives ngspice's account of the run (see :func:`hwsim.spice.run_deck`).
+    ``columns_per_deck`` (None: the whole tile in one deck, the deck ``hwsim netlist``
+    writes) runs the tile as decks of that many columns each, all rows in every deck. The
+    partition is exact, not an approximation: the rows are ideal voltage sources and every
+    column line is held at virtual ground, so no column's devices or neuron see another
+    column, and a row's read energy is the sum of what each deck's row source delivers.
+    It is faster because each neuron reset makes ngspice take ~200 Newton iterations of
+    every device in its deck (docs/design.md#tile-decks-by-columns): split by columns, a
+    reset costs only its own column's devices. ``stats``, when given, receives ngspice's
+    account of the run (see :func:`hwsim.spice.run_deck`), summed over the decks.
     """
     m = memristor if memristor is not None else MemristorParams()
     d = drive if drive is not None else TileDrive()
     n = dataclasses.replace(neuron if neuron is not None else NeuronParams(), dt_s=d.dt_s)
     o = options if options is not None else tile_options(n, d.dt_s)
+    gp = np.asarray(gp_s, dtype=np.float64)
+    gm = np.asarray(gm_s, dtype=np.float64)
     c = np.asarray(counts)
+    n_cols = gp.shape[1]
+    width = n_cols if columns_per_deck is None else check_integer(columns_per_deck, "columns_per_deck", minimum=1)
+    parts = []
+    for j0 in range(0, n_cols, width):
+        part_stats: dict[str, float] = {}
+        parts.append(_simulate_columns(gp[:, j0:j0 + width], gm[:, j0:j0 + width], c, d, n, m, o, part_stats))
+        if stats is not None:
+            for key, value in part_stats.items():
+                stats[key] = stats.get(key, 0.0) + value
+    return TileResult(column_current_a=np.concatenate([p.column_current_a for p in parts], axis=1),
+                      spike_times_s=[s for p in parts for s in p.spike_times_s],
+                      read_j=sum(p.read_j for p in parts),
+                      neuron=StepEnergy(source_j=sum(p.neuron.source_j for p in parts),
+                                        memristor_j=sum(p.neuron.memristor_j for p in parts),
+                                        reset_j=sum(p.neuron.reset_j for p in parts)))
+
+
+def _simulate_columns(gp: NDArray, gm: NDArray, c: NDArray, d: TileDrive, n: NeuronParams, m: MemristorParams,
+                      o: SpiceOptions, stats: dict[str, float]) -> TileResult:
+    """One deck of the tile's columns ``gp.shape[1]``, all rows driven by the counts ``c``."""
     k, r = np.nonzero(c)
     order = np.argsort(k, kind="stable")
     n_steps, n_rows = c.shape
-    gp = np.asarray(gp_s, dtype=np.float64)
     n_cols = gp.shape[1]
-    deck = tile_deck(gp_s, gm_s, k[order] * d.dt_s, r[order], duration_s=n_steps * d.dt_s, drive=d,
+    deck = tile_deck(gp, gm, k[order] * d.dt_s, r[order], duration_s=n_steps * d.dt_s, drive=d,
                      neuron=n, memristor=m, options=o)
     vec = run_deck(deck, stats=stats)
     t = vec["time"]

@@ -370,36 +370,43 @@ def test_network_decks_run_in_batch_ngspice(capsys, tmp_path):
 
 # --- SPICE vs behavioural ------------------------------------------------------------------------
 
-def _equivalence(n, duration_s, seed):
-    # the worst column at 80 uA, under the switch's 100 uA release current: columns fire
-    gp, gm, counts, drive = tile_equivalence_case(n, duration_s, seed, target_a=80e-6)
-    beh = simulate_tile_behavioural(gp, gm, counts, drive=drive)
-    ref = simulate_tile_spice(gp, gm, counts, drive=drive)
+def _within_tile_tolerances(beh, ref, what="behavioural"):
+    """``beh`` against the SPICE tile ``ref`` within the tiles' acceptance list."""
     scale = np.abs(ref.column_current_a).max()
     err_i = np.abs(beh.column_current_a - ref.column_current_a).max() / scale
     tol = TILE_TOLERANCES
-    assert err_i < tol["column_current_frac"], f"column currents differ by {err_i:.2%} of the largest"
+    assert err_i < tol["column_current_frac"], f"{what}: column currents differ by {err_i:.2%} of the largest"
     n_spk = sum(s.size for s in ref.spike_times_s)
     assert n_spk > 0, "no output spikes: the timing check would be empty"
-    for j, (a, b) in enumerate(zip(beh.spike_times_s, ref.spike_times_s)):
-        assert a.size == b.size, f"column {j}: {a.size} behavioural vs {b.size} SPICE spikes"
+    for j, (a, b) in enumerate(zip(beh.spike_times_s, ref.spike_times_s, strict=True)):
+        assert a.size == b.size, f"{what}, column {j}: {a.size} vs {b.size} SPICE spikes"
         if a.size:
             assert np.abs(a - b).max() < tol["spike_time_s"], \
-                f"column {j}: spike times differ by {np.abs(a - b).max():.2e} s"
+                f"{what}, column {j}: spike times differ by {np.abs(a - b).max():.2e} s"
     assert beh.total_j == pytest.approx(ref.total_j, rel=tol["energy_rel"])
+
+
+def _equivalence(n, duration_s, seed, columns_per_deck=None):
+    # the worst column at 80 uA, under the switch's 100 uA release current: columns fire
+    gp, gm, counts, drive = tile_equivalence_case(n, duration_s, seed, target_a=80e-6)
+    beh = simulate_tile_behavioural(gp, gm, counts, drive=drive)
+    ref = simulate_tile_spice(gp, gm, counts, drive=drive, columns_per_deck=columns_per_deck)
+    _within_tile_tolerances(beh, ref)
     return beh, ref
 
+
+# The full 100 ms for every size, at the tile's own ngspice settings (hwsim.tile.tile_options).
+# ngspice's wall time per simulated second is measured by benchmarks/bench_tile_spice.py.
+# The 8x8 and 16x16 tiles run as the one deck `hwsim netlist` writes; the 32x32 tile as one
+# deck per column (exact: rows are ideal sources, columns at virtual ground), which ngspice
+# solves ~30x faster, since a neuron reset then steps only its own column's 64 devices.
 
 @pytest.mark.spice
 def test_spice_vs_behavioural_tile_8x8():
     _equivalence(8, 0.1, seed=8)
 
 
-# The full 100 ms for every size, at the tile's own ngspice settings (hwsim.tile.tile_options).
-# ngspice's wall time per simulated second is measured by benchmarks/bench_tile_spice.py.
-
 @pytest.mark.spice
-@pytest.mark.slow
 def test_spice_vs_behavioural_tile_16x16():
     _equivalence(16, 0.1, seed=16)
 
@@ -407,7 +414,41 @@ def test_spice_vs_behavioural_tile_16x16():
 @pytest.mark.spice
 @pytest.mark.slow
 def test_spice_vs_behavioural_tile_32x32():
-    _equivalence(32, 0.1, seed=32)
+    _equivalence(32, 0.1, seed=32, columns_per_deck=1)
+
+
+@pytest.mark.spice
+@pytest.mark.parametrize("columns_per_deck", [1, 3])
+def test_tile_by_columns_is_the_tile_in_one_deck(columns_per_deck):
+    # the partition is the same circuit: within the acceptance list of the whole deck, and
+    # every column's spikes the same count. 3 columns a deck leaves a deck of 2 (8 = 3 + 3 + 2)
+    gp, gm, counts, drive = tile_equivalence_case(8, 0.1, 8, target_a=80e-6)
+    whole = simulate_tile_spice(gp, gm, counts, drive=drive)
+    stats = {}
+    split = simulate_tile_spice(gp, gm, counts, drive=drive, columns_per_deck=columns_per_deck, stats=stats)
+    assert split.column_current_a.shape == whole.column_current_a.shape
+    _within_tile_tolerances(split, whole, what=f"{columns_per_deck} column(s) a deck")
+    assert split.read_j == pytest.approx(whole.read_j, rel=TILE_TOLERANCES["energy_rel"])
+    assert stats["iterations"] > 0 and stats["time_points"] > 0   # summed over the decks
+
+
+@pytest.mark.spice
+def test_tile_by_columns_keeps_each_column_its_own():
+    # ablation of the partition's bookkeeping: a column whose weights are zeroed in the
+    # whole tile is zero in its own deck, and only there
+    gp, gm, counts, drive = tile_equivalence_case(4, 0.02, 4, target_a=80e-6)
+    gp, gm = gp.copy(), gm.copy()
+    gm[:, 2] = gp[:, 2]                               # column 2: G+ = G-, no differential current
+    split = simulate_tile_spice(gp, gm, counts, drive=drive, columns_per_deck=1)
+    scale = np.abs(split.column_current_a).max()
+    assert np.abs(split.column_current_a[:, 2]).max() < 1e-3 * scale
+    assert all(np.abs(split.column_current_a[:, j]).max() > 0.1 * scale for j in (0, 1, 3))
+
+
+def test_columns_per_deck_is_checked():
+    gp, gm, counts, drive = tile_equivalence_case(2, 0.01, 2, target_a=80e-6)
+    with pytest.raises(ParameterError, match="columns_per_deck"):
+        simulate_tile_spice(gp, gm, counts, drive=drive, columns_per_deck=0)
 
 
 def test_read_spike_csv_accepts_header_blank_lines_and_equal_times(tmp_path):
