@@ -197,29 +197,31 @@ def wraparound_weight_matrix_reference(grid_shape: Sequence[int], kernel: ArrayL
 # Configuration and counters
 # ---------------------------------------------------------------------------------------
 
-#: the largest tile side (cells): real crossbar tiles are 64 to 1024 a side
+#: input guard: the largest tile side (cells); real crossbar tiles are 64 to 1024 a side
 MAX_TILE_SIDE = 4096
-#: the largest lognormal device-to-device spread: measured devices show 0.1 to 1
+#: input guard: the largest lognormal device-to-device spread; measured devices show 0.1 to 1
 MAX_SIGMA = 5.0
 
 
 @dataclass(frozen=True)
 class CrossbarConfig:
-    """How weights become devices.
+    """How weights become devices (docs/design.md#crossbar-tiles); the defaults are the ideal
+    devices of the paper, analog and alike.
 
     Attributes
     ----------
-    tile_rows, tile_cols : tile size R x C (cells).
-    levels : number of programmable conductance levels L (>= 2), 0 for analog.
-    sigma : lognormal sigma of device-to-device variability (0: none).
-    stuck_on_rate, stuck_off_rate : probability that a device is stuck at G_max / G_min.
-    seed : seed of the variability and fault draws.
-    w_scale : weight mapped to G_max - G_min; 0 means max |W|.
-    read_flux_v_s : flux each read adds to every device of a driven row (V_read x t_pulse,
-        V s; 0: reads leave the devices as programmed). The HP device has no threshold, so
-        reads lower M along eq. (11) and the weights drift during a flight
-        (:meth:`Crossbar.apply_read_disturb`, docs/design.md#read-disturb-in-the-loop).
-        The memristive-paper profile's read is 0.1 V x 1 ms = 1e-4 V s.
+    tile_rows, tile_cols : tile size R x C (cells, 1..4096); 64 x 64, the tile of the design.
+    levels : programmable conductance levels L (2..2^32); 0 (default): analog, as the paper's devices.
+    sigma : lognormal sigma of the device-to-device spread (0..5; measured devices 0.1-1);
+        0 (default): no spread.
+    stuck_on_rate, stuck_off_rate : probability that a device is stuck at G_max / G_min
+        (each >= 0, their sum <= 1); 0 (default): no faults.
+    seed : seed of the spread and fault draws (>= 0).
+    w_scale : the weight mapped to G_max - G_min (0..1e30); 0 (default): max |W|, so the
+        largest weight uses the devices' whole range.
+    read_flux_v_s : flux a read adds to every device of a driven row (V_read x t_pulse, V s,
+        0..1); 0 (default): reads leave the devices as programmed; the memristive-paper
+        profile's read is 1e-4 V s (docs/design.md#read-disturb-in-the-loop).
     """
 
     tile_rows: int = 64

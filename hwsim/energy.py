@@ -61,7 +61,7 @@ COUNTERS_VERSION = 1
 # Profiles
 # ---------------------------------------------------------------------------------------
 
-#: the largest value of a profile's price that makes physical sense (SI units): a read
+#: input guard: the largest value of a profile's price that makes physical sense (SI): a read
 #: voltage of 100 V, a pulse of 1 s, a capacitor of 1 F, 1 J per event, 1 kW of static power
 _PROFILE_MAX = {"v_read_v": 100.0, "t_pulse_s": 1.0, "neuron_c_f": 1.0, "neuron_step_j": 1.0,
                 "synaptic_event_j": 1.0, "driver_row_activation_j": 1.0, "sensing_power_w": 1e3,
@@ -71,7 +71,28 @@ _PROFILE_MAX = {"v_read_v": 100.0, "t_pulse_s": 1.0, "neuron_c_f": 1.0, "neuron_
 
 @dataclass(frozen=True)
 class Profile:
-    """Prices of one hardware target (see the TOML files for each number's source)."""
+    """Prices of one hardware target (docs/design.md#energy-ledger; each number's source is in
+    its TOML file). SI units; every price is >= 0 and at most its ``_PROFILE_MAX`` bound;
+    0, the default, leaves that cost out.
+
+    Attributes
+    ----------
+    name, kind, description, sources : the profile's name, ``"memristive"`` or
+        ``"digital"``, one line on it, and where its numbers come from.
+    v_read_v, t_pulse_s : a read's voltage (V) and pulse (s): a memristive profile prices each
+        read V_read^2 t_pulse sum(G+ + G-); the pulse also times the sensing.
+    analog_neuron : the neurons cost the run's analog source energy x neuron_c_f / the run's
+        C (the scaling rule of memristive-scaled); False (default): no analog term.
+    neuron_c_f : the profile's membrane capacitance (F), > 0 with analog_neuron.
+    neuron_step_j : J per neuron update (digital neurons).
+    synaptic_event_j : J per programmed cell read (digital synapses).
+    driver_row_activation_j : J per word-line segment driven.
+    sensing_power_w : W per column integration, for t_pulse.
+    routing_delivery_j, routing_hop_j, routing_mean_hops : J per spike delivered to a tile,
+        J per mesh hop, and the mean hops of a delivery.
+    polarity_toggle_j : J per H-bridge flip of the alternating reset.
+    static_tile_w, static_neuron_w : leakage per tile and per neuron (W), times the run's duration.
+    """
 
     name: str = "custom"
     kind: str = "memristive"

@@ -66,7 +66,8 @@ MODEL_IDENTIFIER = "mlif_tile"
 # the largest tile: the model description holds 7 scalar variables per neuron (about 1 kB),
 # so 16384 neurons are a 16 MB XML that fmpy reads in seconds
 MAX_NEURONS = 16384
-# a larger population is stepped as several tiles of at most this many cells
+# a larger population is stepped as several tiles of at most this many cells by default
+# (a quarter of MAX_NEURONS: a 4 MB model description per tile size)
 DEFAULT_TILE_NEURONS = 4096
 
 METHOD_CODES = {"incremental": 1, "exact": 2, "euler": 3}   # hwsim.kernels.METHOD_CODES less "series"
@@ -701,10 +702,12 @@ class FMUPopulation(PopulationBase):
         Shape of the state arrays.
     neuron, memristor : parameter dataclasses (the paper's by default), set as the FMUs'
         parameters (``neuron.reset`` and ``neuron.clock_period_s`` included).
-    method : ``"incremental"`` (default), ``"exact"`` or ``"euler"``.
+    method : ``"incremental"`` (default: the FMU's C code has no ``"series"``, and this one
+        agrees with ``"exact"`` to about 4e-9 s, docs/design.md#integrators), ``"exact"`` or ``"euler"``.
     fmu : a tile FMU built by ``hwsim fmu build`` whose N equals the population's size;
         by default the FMUs are built (once per process, or once into ``fmu_dir``).
-    tile_neurons : cells per tile (default: the whole population up to
+    fmu_dir : the folder the built FMUs are kept in (default: a temporary one of the process).
+    tile_neurons : cells per tile (1..MAX_NEURONS; default: the whole population up to
         ``DEFAULT_TILE_NEURONS``); a larger population is several FMU instances.
 
     Attributes and methods as :class:`~hwsim.MLIFPopulation`: ``step(current_a)`` -> bool

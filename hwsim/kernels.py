@@ -68,12 +68,12 @@ _FAST = dict(nogil=True, cache=True, fastmath={"reassoc", "contract", "nsz"}, er
 # that step in the same blocks (benchmarks/bench_neuron.py's floor)
 BLOCK = 4096
 # populations up to this size are stepped by one thread: a parallel launch costs more
-# than it saves there, and much more when the cores are shared (measured: 2 ms per step
-# of 4 cells with another process on the second core)
+# than it saves there, and much more when the cores are shared (a step of 4 cells took
+# 2 ms with another process on the second core)
 SERIAL_MAX_CELLS = 2 * BLOCK
 
-# incremental path: a cell takes the exact path when M moved by more than this (relative)
-# since the carried value. One Newton step for sqrt leaves a relative error d^2 / 2 in M
+# accuracy guard of the incremental path: a cell takes the exact path when M moved by more
+# than this (relative) since the carried value. One Newton step for sqrt leaves d^2 / 2 in M
 # (1/M: d^2), so M is within 4.5e-10 of the exact path's; the decay factor's second-order
 # Taylor term leaves (x^3 / 6, x = dt/(M C) d <= 11 d) below 6e-12. Typical d at M0 is
 # 1e-5 (V ~ 20 mV), so only cells far below M0 or at a bound take the exact path.
@@ -538,14 +538,14 @@ def incremental_step(st, current, cst, flip):
 # the cell's last sync, a vectorised pass with unconditional stores, the crossing by series
 # ---------------------------------------------------------------------------------------
 
-# series path (docs/design.md#integrators): a cell is synced (exact path, carried values
+# accuracy guard of the series path (docs/design.md#integrators): a cell is synced (exact path, carried values
 # recomputed) once u = M^2 / M_c^2 - 1 leaves [-SERIES_U_MAX, SERIES_U_MAX]. The series of
 # sqrt(1 + u) and 1/sqrt(1 + u) to u^4 leave 7 u^5 / 256 and 63 u^5 / 256 (6.0e-14 at
 # 3e-3) relative; the decay's exp(-x), x = dt/C (1/M - 1/M_c), to x^4 leaves x^5 / 120 with
 # |x| <= 11 u / 2 = 0.0165 (dt / (M C) <= 11 at R_ON): 1.0e-11. At M0 and 1.5 uA u grows by about
 # 2.3e-5 per step, so a cell that fires every 26 steps is synced every ~130 steps.
 SERIES_U_MAX = 3e-3
-# a crossing is taken by series when dt / (M C) <= SERIES_HG_MAX (M >= 3.7 kohm at the
+# accuracy guard of a series crossing: taken by series when dt / (M C) <= SERIES_HG_MAX (M >= 3.7 kohm at the
 # paper's C): ln q = 2 atanh(z) to z^11 with z <= tanh(0.3 / 2) = 0.149 leaves
 # z^12 / (13 (1 - z^2)) (9.3e-12) relative, and -expm1(-y) to y^10 with y <= 0.3 leaves
 # y^10 / 11! (1.5e-13) relative
@@ -575,7 +575,8 @@ def _series_update(vv, pp, ii, m_c, g_c, e_c, pol, dt, c_f, v_th, a_c, m02, k2, 
     # the exact path's second-order predictor of the flux, h (V + (I M - V) h / (2 M C)),
     # is h (V + (I - V / M) h / (2 C)): it needs 1/M at the start only, here to second
     # order in u0 (5 u0^3 / 16 = 8.4e-9 relative at SERIES_U_MAX, on a term of under
-    # dt / (2 M C) of the predicted flux; measured: spike times within 1e-13 s of exact's)
+    # dt / (2 M C) of the predicted flux: spike times within 1e-13 s of exact's,
+    # tests/test_integrators.py)
     u0 = s0 * (g_c * g_c) - 1.0
     g_s = g_c * (1.0 + u0 * (-0.5 + u0 * 0.375))
     s_mid = m02 + k2 * (pp + 0.5 * pol * (dt * (vv + 0.5 * (ii - vv * g_s) * a_c)))
@@ -694,9 +695,7 @@ def _series_lanes(buf, dt, c_f, v_th, v_reset, m02, k2, ron2, roff2, flip_on_spi
     polarity, I, carried M, carried 1/M; then ok as 1.0 / 0.0, v, phi, polarity, first,
     source, memristor). A function of its own over rows of one array with a fixed trip
     count, so that LLVM proves the rows apart and vectorises the loop: inside
-    _series_flagged, over thirteen arrays of their own, it stayed scalar (measured: a step
-    in which all 32,400 cells of a 30x30x36 population cross took 470 us on one thread,
-    394 us with this)."""
+    _series_flagged, over thirteen arrays of their own, it stayed scalar (docs/design.md#speed)."""
     x = _XCHUNK
     for q in range(x):
         ok, v1, p1, o1, h, src, mem = _series_cross_lane(buf[q], buf[x + q], buf[2 * x + q], buf[3 * x + q],
@@ -748,8 +747,8 @@ def series_block(st, current, cst, lo, hi, flip):
     """Series step of cells lo..hi-1 in place; returns (source, memristor, reset) J.
 
     A vectorised pass over every cell that stores unconditionally: the new state or, where
-    the cell is flagged, its start state again (a select; a store kept conditional costs
-    LLVM the vectorisation, measured half the speed). Then the flagged cells, listed
+    the cell is flagged, its start state again (a select: a store kept conditional costs
+    LLVM the vectorisation, half the speed). Then the flagged cells, listed
     branch-free, are stepped by :func:`_series_flagged`.
     """
     dt, c_f, v_th = cst.dt_s, cst.c_f, cst.v_th_v

@@ -156,15 +156,16 @@ _NEURON_RANGES = {"c_f": (1e-18, 1.0), "v_th_v": (1e-6, 100.0), "v_reset_v": (-1
 
 @dataclass(frozen=True)
 class MemristorParams:
-    """HP linear-drift memristor (Strukov et al. 2008; paper Section 3.3).
+    """HP linear-drift memristor (Strukov et al. 2008; paper Section 3.3); the defaults are the
+    paper's device, with its constants as docs/errata.md#memristor-constants reads them.
 
     Attributes
     ----------
-    r_on_ohm : resistance when fully doped, w = D (ohm).
-    r_off_ohm : resistance when undoped, w = 0 (ohm).
-    m0_ohm : initial memristance M(0) (ohm), strictly between R_ON and R_OFF.
-    mu_v_m2_per_v_s : average dopant mobility mu_v (m^2 V^-1 s^-1).
-    d_m : thickness D of the TiO2 film (m).
+    r_on_ohm : resistance when fully doped, w = D (ohm, 1e-3..1e12); 100 ohm.
+    r_off_ohm : resistance when undoped, w = 0 (ohm, 1e-3..1e12); 20 kohm.
+    m0_ohm : initial memristance M(0) (ohm), strictly between R_ON and R_OFF; 16 kohm.
+    mu_v_m2_per_v_s : average dopant mobility mu_v (m^2 V^-1 s^-1, 1e-24..1e-4); 1e-14.
+    d_m : thickness D of the TiO2 film (m, 1e-10..1e-3); 10 nm.
     """
 
     r_on_ohm: float = 100.0
@@ -228,18 +229,21 @@ RESETS = ("paper", "alternating")
 
 @dataclass(frozen=True)
 class NeuronParams:
-    """MLIF neuron: membrane capacitor, threshold and reset (paper Section 3.2, Fig. 1).
+    """MLIF neuron: membrane capacitor, threshold and reset (paper Section 3.2, Fig. 1); the
+    defaults are the paper's circuit.
 
     Attributes
     ----------
-    c_f : membrane capacitance C (F); the paper uses 0.9 uF.
-    v_th_v : threshold voltage V_th (V) at which the reset switch closes.
-    v_reset_v : voltage the membrane is reset to (V).
-    dt_s : sampling period of eq. (2) and of the network update (s).
-    reset : "paper" (the membrane to V_reset) or "alternating" (also flips the memristor's
-        orientation, docs/design.md#alternating-reset).
+    c_f : membrane capacitance C (F, 1e-18..1); 0.9 uF.
+    v_th_v : threshold voltage V_th (V, 1e-6..100, above v_reset_v) at which the reset switch closes; 20 mV.
+    v_reset_v : voltage the membrane is reset to (V, -100..100); 0 V.
+    dt_s : sampling period of eq. (2) and of the network update (s, 1e-12..1); 1 ms
+        (docs/design.md#time-and-dt).
+    reset : "paper" (default: the membrane to V_reset) or "alternating" (also flips the
+        memristor's orientation, docs/design.md#alternating-reset).
     clock_period_s : the alternating reset's clock, which flips every orientation once per
-        period (s; 0: no clock); a whole number of dt_s.
+        period (s, 0..3600, a whole number of dt_s; 0: no clock); 0.1 s, so that a cell below
+        the rheobase, which never resets, is driven back too (docs/design.md#alternating-reset).
     """
 
     c_f: float = 9e-7

@@ -30,9 +30,9 @@ __all__ = ["device_params", "check_spice_twin", "check_validate", "check_figures
            "check_finite_result", "MAX_NEURON_CURRENT_A",
            "NetlistRequest", "SPICE_S_PER_SIMULATED_S", "SPICE_S_PER_SPIKE", "MAX_SPICE_STEPS"]
 
-# measured on the project's 2-core machine (README, "Speed"; benchmarks/bench_spice.py):
-# ngspice spends about 1.1 s per simulated second of one neuron, and each reset about 200
-# Newton iterations (25 s for 6,900 spikes of a 1 nF neuron)
+# the time estimate of a SPICE run (benchmarks/bench_spice.py on a 2-core machine): ngspice
+# spends about 1.1 s per simulated second of one neuron, and each reset about 200 Newton
+# iterations (3.6 ms: 25 s for 6,900 spikes of a 1 nF neuron)
 SPICE_S_PER_SIMULATED_S = 1.1
 SPICE_S_PER_SPIKE = 3.6e-3
 #: the most SPICE time steps a deck may ask for (hwsim.tile_deck refuses more)

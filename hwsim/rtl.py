@@ -168,13 +168,17 @@ def stimulus_cycles(stimulus: Mapping[str, Sequence[Any]], inputs: Sequence[str]
         raise ParameterError(f"{where}stimulus ports of different lengths {sorted(lengths)}")
     return lengths.pop()
 
+
 class RouterModel:
     """The event router of one network per neuron step: rates and phases, nothing else.
 
     Parameters
     ----------
-    shape : cells per axis (n_x, n_y, n_3); the router wraps addresses on this torus.
-    rate_w, frac : word width and fractional bits (rate_w >= frac + 2).
+    shape : cells per axis (n_x, n_y, n_3), each >= 1; the router wraps addresses on this
+        torus. (24, 24, 36), the heading network's grid (docs/design.md#pose-cell-parameters).
+    rate_w, frac : word width and fractional bits (rate_w >= frac + 2); 26 and 24: a rate in
+        steps of 2^-24 cells, fine enough that the RTL loop ends where the float router does
+        (docs/design.md#rtl-router-in-the-loop).
 
     Attributes
     ----------
@@ -326,9 +330,9 @@ class AerEncoderModel(_CycleModel):
 
     Parameters
     ----------
-    n : spike inputs (neurons of the tile).
-    depth : FIFO entries.
-    cnt_w : width of the saturating dropped-event counter.
+    n : spike inputs, the neurons of the tile (1..4096); 64, a tile's column count.
+    depth : FIFO entries (1..4096); 8.
+    cnt_w : width of the saturating dropped-event counter (bits, 1..62); 16.
     """
 
     module = "aer_encoder"
@@ -490,6 +494,12 @@ class EventCounterModel(_CycleModel):
     Counter ``3 t + k`` counts kind k (0 row activations, 1 spikes, 2 dropped) of tile t;
     read address ``(t << 2) | k``. :meth:`add` adds whole per-tile counts at once, which
     equals that many cycles of unit increments because saturation is monotone.
+
+    Parameters
+    ----------
+    n_tiles : tiles counted (1..65536); 4.
+    cnt_w : width of each saturating counter (bits, 1..62); 32: it saturates at 4.3e9 events.
+    inc_w : width of an increment (bits, 1..cnt_w); 1: one event a cycle.
     """
 
     module = "event_counter"
