@@ -22,7 +22,7 @@ unboxed), so the box read and the tile counters are also timed inside a compiled
 - the incremental step of every cell the read reached (:func:`hwsim.kernels.incremental_cells`,
   the exact path of the spiking cells included);
 - a whole frame of 100 steps (:meth:`slam.pose_cells.PoseCellNetwork.run_steps`), per step;
-- the odometry's warp of a 320 x 240 down image (:func:`slam._warp_numba.warp_bilinear_nearest`)
+- the odometry's warp of a 320 x 240 down image (:func:`slam.odometry.warp_bilinear_nearest`)
   against scipy's (:func:`slam.odometry.warp_reference`).
 
 Writes benchmarks/results/pose_step.json.
@@ -45,8 +45,7 @@ from hwsim.support import atomic_write_text
 from hwsim.kernels import (crossbar_mark_tiles, crossbar_read_columns, exact_batch, exact_batch_plain,
                            incremental_cells)
 from slam._pose_cells_numba import read_box
-from slam._warp_numba import warp_bilinear_nearest
-from slam.odometry import warp_reference
+from slam.odometry import warp_bilinear_nearest, warp_reference
 from slam.pose_cells import PoseCellNetwork
 from slam.ratslam import RatSlamConfig
 
@@ -119,7 +118,10 @@ def main() -> None:
     current = np.zeros(n)
     mark = np.zeros(n, dtype=np.bool_)
     work = np.empty(n, dtype=np.int64)
-    n_work = read_box(rows, rows.size, net._n_i, net._dense_kernel, net._box, current, mark, work)
+    # read_box's arguments as the network holds them: its shape, the dense kernel, a box
+    # of scratch (read_box leaves it zeroed)
+    n_i, kernel, box = np.array(p.shape, dtype=np.int64), net.dense_kernel, np.zeros(n)
+    n_work = read_box(rows, rows.size, n_i, kernel, box, current, mark, work)
     sums = current.copy()
     box_cells = work[:n_work].copy()
 
@@ -128,8 +130,7 @@ def main() -> None:
         mark[:] = False
 
     t = {}
-    t["read_box_us"] = best_us(lambda: read_box(rows, rows.size, net._n_i, net._dense_kernel, net._box, current,
-                                                mark, work), r, c, clear)
+    t["read_box_us"] = best_us(lambda: read_box(rows, rows.size, n_i, kernel, box, current, mark, work), r, c, clear)
     t["crossbar_read_columns_us"] = best_us(lambda: crossbar_read_columns(rows, rows.size, xb, current, mark, work, 0),
                                             r, c, clear)
     stamp = [10**9]
@@ -140,8 +141,7 @@ def main() -> None:
 
     t["crossbar_mark_tiles_us"] = best_us(mark_tiles, r, c)
     # the same two inside a compiled loop: without the call from Python
-    t["read_box_inside_us"] = inside_us(lambda k: _read_box_n(k, rows, net._n_i, net._dense_kernel, net._box,
-                                                              current, mark, work), r, c)
+    t["read_box_inside_us"] = inside_us(lambda k: _read_box_n(k, rows, n_i, kernel, box, current, mark, work), r, c)
     clear()
 
     def mark_tiles_inside(k):   # k reads, each with a stamp of its own
@@ -150,7 +150,8 @@ def main() -> None:
 
     t["crossbar_mark_tiles_inside_us"] = inside_us(mark_tiles_inside, r, c)
     # the step's input as run_frame makes it: gain, offset, rectification
-    cur = np.maximum(sums * net._amps_per_siemens * net.gain + p.bias_a - p.global_inh_a_per_spike * rows.size, 0.0)
+    amps_per_siemens = 1.0 / net.crossbar.gain_s_per_weight   # A per S of G+ - G-, as the network converts
+    cur = np.maximum(sums * amps_per_siemens * net.gain + p.bias_a - p.global_inh_a_per_spike * rows.size, 0.0)
     st, cst = net.pop.state(), net.pop.constants
     saved = [a.copy() for a in st if isinstance(a, np.ndarray)]
 
@@ -190,7 +191,7 @@ def main() -> None:
     t["warp_scipy_ms"] = 1e-3 * best_us(lambda: warp_reference(img, mat, off), r, max(10, c // 10))
     shape = dict(cells=n, spikes=int(rows.size), spikes_per_spiking_cell_mean=float(spikes_per_cell.mean()),
                  spikes_per_spiking_cell_max=int(spikes_per_cell.max()), box_cells=int(n_work),
-                 kernel_additions=int(rows.size * net._dense_kernel.size),
+                 kernel_additions=int(rows.size * kernel.size),
                  tile_visits=int(np.diff(xb.pair_ptr)[rows].sum()))
     print(f"(x', y', z') network {p.shape}: {rows.size} spikes in the step ({shape['spikes_per_spiking_cell_mean']:.1f}"
           f" per spiking cell, at most {shape['spikes_per_spiking_cell_max']}), {n_work} cells in the box")
