@@ -15,9 +15,8 @@ flown with both pose-cell networks silenced (``exc_current_a = 1e-15``, ``bias_a
 what the circuits contribute (the run ends with the one-line error that names the
 network).
 
-``--config`` flies another configuration: Rat-SLAM tables as in ``slam run --config``, and
-``[simulation.TABLE]`` overrides of the simulated flight (``[simulation.imu]`` ...) as in
-``slam stats --config``; ``--noise-scale`` multiplies every noise and drift of the IMU and
+``--config`` flies another configuration: a config file as every ``slam`` command takes it
+(slam.config_file: the Rat-SLAM's tables and the simulated flight's ``[simulation.imu]`` ...); ``--noise-scale`` multiplies every noise and drift of the IMU and
 the GPS (slam.runs.scale_sensor_noise). The runs kept in OUT/runs do not record them: give
 each configuration an OUT of its own.
 
@@ -41,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hwsim.io import atomic_write_text
+from hwsim.support import atomic_write_text
 
 PAPER_RMSE_M = {"T1": 0.39, "T2": 2.95, "T3": 4.61, "T4": 1.03, "T5": 0.65, "T6": 1.49}
 OWN_FLIGHTS = ("crossing", "laps", "hover", "lawnmower", "laps_hover")
@@ -68,18 +67,20 @@ def run_key(flight: str, source: str, seed: int, silenced: bool = False) -> str:
 
 
 def configs(source: str, silenced: bool, tables: dict | None = None, noise_scale: float = 1.0):
-    """The Rat-SLAM and flight configs of a run: ``tables`` (a --config file's, its
-    [simulation.*] overrides under "simulation") with the odometry ``source``, and the two
+    """The Rat-SLAM and flight configs of a run: ``tables`` (a --config file's, the flight's
+    under "simulation": slam.config_file) with the odometry ``source``, and the two
     networks silenced if ``silenced``."""
+    from slam.config_file import split_config
     from slam.runs import ratslam_config, simulation_config
 
-    mapping = {k: dict(v) for k, v in (tables or {}).items() if k != "simulation"}
+    ratslam, simulation = split_config(tables)
+    mapping = {k: dict(v) for k, v in ratslam.items()}
     mapping["odometry"] = {**mapping.get("odometry", {}), "source": source}
     if silenced:
         for name, values in SILENCED.items():
             mapping[name] = {**mapping.get(name, {}), **values}
     # a run's parameters as slam stats / slam sweep have them (slam.runs)
-    params = {"config": mapping, "simulation": (tables or {}).get("simulation", {}), "noise_scale": noise_scale}
+    params = {"config": mapping, "simulation": simulation, "noise_scale": noise_scale}
     cfg = ratslam_config(params)
     return cfg, simulation_config(params, cfg)
 
@@ -87,7 +88,9 @@ def configs(source: str, silenced: bool, tables: dict | None = None, noise_scale
 def fly(flight: str, source: str, seed: int, silenced: bool, out: str, tables: dict | None = None,
         noise_scale: float = 1.0) -> dict:
     """One run in a worker process: its kept metrics (or the error that ended it)."""
-    from slam.ratslam import NetworkSilent, run_ratslam, write_run
+    from slam.loop import NetworkSilent
+    from slam.ratslam import run_ratslam
+    from slam.run_writer import write_run
     from slam.simulation import simulate_stream
 
     cfg, sim = configs(source, silenced, tables, noise_scale)
@@ -157,11 +160,11 @@ def main() -> None:
     args = ap.parse_args()
     tables = None
     try:
-        from hwsim.errors import MemslamError
-        from hwsim.params import load_toml_table
+        from hwsim.support import MemslamError
+        from slam.config_file import read_config
 
         if args.config is not None:
-            tables = load_toml_table(args.config)
+            tables = read_config(args.config).tables()
         if not (math.isfinite(args.noise_scale) and args.noise_scale >= 0):
             raise MemslamError(f"--noise-scale: must be finite and >= 0, got {args.noise_scale!r}")
         for source in args.sources:

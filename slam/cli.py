@@ -1,4 +1,5 @@
-"""The ``slam`` command (thin adapter over the slam library)."""
+"""The ``slam`` command (thin adapter over the slam library): its parsers, and the
+``simulate`` and ``run`` commands (``compare``, ``stats``, ``sweep``: :mod:`slam.cli_runs`)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,51 @@ import math
 import sys
 from pathlib import Path
 
-from hwsim.cliargs import Parser, add_budget_options, integer, number
+from hwsim.support import Parser, add_budget_options, integer, number, run_command
+
+from .cli_runs import cmd_compare, cmd_stats, cmd_sweep
+
+#: the ``--config`` of every command: one file shape (slam.config_file)
+CONFIG_HELP = ("config file: the Rat-SLAM's tables ([ratslam] [pose_cells_xyz] [local_view] ...) and the "
+               "simulated flight's ([simulation.imu] [simulation.camera] ...); examples in slam/examples/")
+
+
+def add_flight_options(p: argparse.ArgumentParser, required: bool = True, seed: bool = True) -> None:
+    """``--trajectory`` (and ``--seed``): the flight of every command."""
+    p.add_argument("--trajectory", "-t", required=required, metavar="NAME|FILE",
+                   help="T1..T6, a revisiting flight of slam/flights (laps, crossing, ...), or a TUM "
+                        "(.txt/.tum) or EuRoC (.csv) ground-truth file")
+    if seed:
+        p.add_argument("--seed", type=integer(minimum=0), default=0,
+                       help="random seed of the simulated flight (world jitter, sensor noise); default 0")
+
+
+def add_config_option(p: argparse.ArgumentParser, note: str = "") -> None:
+    """``--config``: the one config file (:data:`CONFIG_HELP`, and what the command takes of it)."""
+    p.add_argument("--config", "-c", metavar="TOML", help=CONFIG_HELP + note)
+
+
+def add_run_options(p: argparse.ArgumentParser, replaces: str | None = None) -> None:
+    """``--force`` (when the command ``replaces`` an output), ``--no-progress``, and the budget."""
+    if replaces is not None:
+        p.add_argument("--force", action="store_true", help=f"replace {replaces}")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    add_budget_options(p)
+
+
+def add_cluster_options(p: argparse.ArgumentParser) -> None:
+    """The options of ``slam stats`` and ``slam sweep``: the results folder, where the runs
+    go (Dask), the first seed, the config file."""
+    p.add_argument("--out", "-o", required=True, metavar="DIR", help="results folder (created; reused to resume)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=integer(minimum=0), metavar="N",
+                   help="worker processes of a local Dask cluster (default: one per core; 0: run here, serially)")
+    g.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler, e.g. tcp://10.0.0.5:8786")
+    p.add_argument("--connect-timeout-s", type=number(positive=True, maximum=3600), default=10.0,
+                   help="to reach --scheduler; default 10")
+    p.add_argument("--seed0", type=integer(minimum=0), default=0, help="seed of the first repetition; default 0")
+    add_config_option(p)
+    add_run_options(p)
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
@@ -47,34 +92,21 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_simulate(subparsers) -> None:
-    p = subparsers.add_parser(
-        "simulate", help="fly a trajectory in the simulated world; write a dataset folder",
-        description="Fly one of the paper's trajectories (T1..T6) or a replayed TUM/EuRoC ground "
-                    "truth in the procedural world, with Hector-quadrotor sensor noise, and write "
-                    "a dataset folder (PNG frames, CSV sensors, TUM ground truth).")
-    p.add_argument("--trajectory", "-t", required=True, metavar="NAME|FILE",
-                   help="T1..T6, or a TUM (.txt/.tum) or EuRoC ground-truth (.csv) file")
-    p.add_argument("--seed", type=integer(minimum=0), default=0, help="random seed (world jitter, sensor noise); default 0")
+def _simulate_options(p: argparse.ArgumentParser) -> None:
+    add_flight_options(p)
     p.add_argument("--out", "-o", metavar="DIR", help="dataset folder to write")
-    p.add_argument("--config", "-c", metavar="TOML",
-                   help="config: [world] [camera] [down_camera] [flight] [imu] [gps] tables "
-                        "(a dataset.toml works too)")
+    add_config_option(p, " (the flight's [simulation.*] tables are flown; a dataset.toml works too)")
     p.add_argument("--plot", nargs="?", const="", default=None, metavar="PNG",
                    help="also write a figure of the trajectory (3-D, x-y, x-z); "
                         "default DIR/trajectory.png, or NAME_trajectory.png without --out")
-    p.add_argument("--force", action="store_true",
-                   help="replace an existing dataset folder (one memslam wrote) or figure")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
-    add_budget_options(p)
-    p.set_defaults(func=_cmd_simulate)
+    add_run_options(p, "a dataset folder (one memslam wrote) or figure")
 
 
 def check_fmu_methods(config) -> None:
     """``slam run --backend fmu``: both networks' integrators must be ones the tile FMU's C
     code has (hwsim.fmu.FMU_METHODS; not "series"), said before anything is built or flown."""
-    from hwsim.errors import ParameterError
     from hwsim.fmu import FMU_METHODS
+    from hwsim.support import ParameterError
 
     for name in ("pose_cells_xyz", "pose_cells_yaw"):
         method = getattr(config, name).method
@@ -83,26 +115,35 @@ def check_fmu_methods(config) -> None:
                                  f"{', '.join(FMU_METHODS)}")
 
 
+def _run_config_toml(args: argparse.Namespace, config, sim) -> str:
+    """config.toml of ``slam run``: every table it ran with, the flight's too (none for a
+    ``--dataset``, whose flight is recorded), headed by the command that flies it again."""
+    from .config_file import config_tables, config_text
+
+    flight = f"--dataset {args.dataset}" if sim is None else f"--trajectory {args.trajectory} --seed {args.seed}"
+    flight += "" if args.backend == "behavioural" else f" --backend {args.backend}"
+    return config_text(config_tables(config, sim), f"memslam: the configuration `slam run {flight}` ran with, "
+                       f"every key.\n`slam run --config config.toml {flight}` flies the same run.")
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     """``slam run``: Rat-SLAM on a simulated flight or a dataset folder; write the outputs."""
     from hwsim.fmu import population_factory
 
     from .preflight import check_run
-    from .ratslam import run_ratslam, simulation_config_for, with_router, write_run
+    from .ratslam import run_ratslam, write_run
     from .simulation import simulate
 
-    config, ds = check_run(args)   # a --dataset folder is read (and verified) here
-    if args.router:
-        config = with_router(config, args.router)
+    config, sim, ds = check_run(args)   # a --dataset folder is read (and verified) here
     if args.backend == "fmu":
         check_fmu_methods(config)
     population = population_factory(args.backend)   # an FMU that cannot be built fails before the flight
     out = Path(args.out)
     progress = not args.no_progress
     if ds is None:
-        ds = simulate(args.trajectory, args.seed, simulation_config_for(config), progress=progress)
+        ds = simulate(args.trajectory, args.seed, sim, progress=progress)
     result = run_ratslam(ds, config, progress=progress, population=population)
-    write_run(result, out, overwrite=args.force, plot=not args.no_plot)
+    write_run(result, out, overwrite=args.force, plot=not args.no_plot, config_toml=_run_config_toml(args, config, sim))
     m = result.metrics
     print(f"{m['trajectory']}: {m['frames']} frames, {m['flight_time_s']:.1f} s of flight in "
           f"{m['wall_time_s']:.1f} s ({m['real_time_factor']:.2f}x real time)")
@@ -112,17 +153,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_run(subparsers) -> None:
-    p = subparsers.add_parser(
-        "run", help="4-DoF Rat-SLAM on the memristive pose cells; write estimate, metrics, counters",
-        description="Run the Rat-SLAM (local view, two PC-MLIF networks, experience map) on a "
-                    "simulated flight or a dataset folder and write estimate.tum, groundtruth.tum, "
-                    "odometry.tum, experience_map.csv, metrics.json, counters.json, trajectory.png.")
-    p.add_argument("--trajectory", "-t", metavar="NAME|FILE", help="T1..T6, or a TUM/EuRoC ground-truth file")
+def _run_options(p: argparse.ArgumentParser) -> None:
+    add_flight_options(p, required=False)
     p.add_argument("--dataset", "-d", metavar="DIR", help="a dataset folder written by `slam simulate`")
-    p.add_argument("--seed", type=integer(minimum=0), default=0, help="random seed of the simulated flight; default 0")
-    p.add_argument("--config", "-c", metavar="TOML", help="[ratslam] [pose_cells_xyz] [pose_cells_yaw] "
-                   "[local_view] [experience_map] tables")
+    add_config_option(p, " (a --dataset's flight is recorded: [simulation.*] does not apply to it)")
     p.add_argument("--out", "-o", required=True, metavar="DIR", help="output folder")
     p.add_argument("--backend", choices=("behavioural", "fmu"), default="behavioural",
                    help="the pose cells' neurons: behavioural (MLIFPopulation, default) or fmu (the MLIF "
@@ -131,89 +165,78 @@ def _add_run(subparsers) -> None:
                    help="the path-integration router and event counters of both networks: float (float64, "
                         "default) or rtl (the event_router's fixed-point words and the event_counter "
                         "registers, hwsim.rtl; overrides [pose_cells_*] router)")
-    p.add_argument("--force", action="store_true", help="replace an existing output folder (one memslam wrote)")
     p.add_argument("--no-plot", action="store_true", help="skip trajectory.png")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
-    add_budget_options(p)
-    p.set_defaults(func=_cmd_run)
+    add_run_options(p, "an output folder (one memslam wrote)")
 
 
-def _add_compare(subparsers) -> None:
-    from .cli_runs import cmd_compare
-
-    p = subparsers.add_parser(
-        "compare", help="Rat-SLAM against a GPS+IMU EKF on the same flight (Table 3)",
-        description="Simulate one flight, run the Rat-SLAM and the EKF (GPS position and velocity, "
-                    "IMU accelerometer and gyroscope) on it, and write both estimates (TUM), "
-                    "table3.csv beside the paper's numbers and compare.png (3-D, x-y, x-z).")
-    p.add_argument("--trajectory", "-t", required=True, metavar="NAME|FILE", help="T1..T6, or a TUM/EuRoC file")
-    p.add_argument("--seed", type=integer(minimum=0), default=0, help="random seed of the simulated flight; default 0")
-    p.add_argument("--config", "-c", metavar="TOML", help="Rat-SLAM tables, and [simulation.TABLE] overrides")
+def _compare_options(p: argparse.ArgumentParser) -> None:
+    add_flight_options(p)
+    add_config_option(p)
     p.add_argument("--out", "-o", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--force", action="store_true", help="replace an existing output folder (one memslam wrote)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
-    add_budget_options(p)
-    p.set_defaults(func=cmd_compare)
+    add_run_options(p, "an output folder (one memslam wrote)")
 
 
-def _add_stats(subparsers) -> None:
-    from .cli_runs import add_cluster_options, cmd_stats
-
-    p = subparsers.add_parser(
-        "stats", help="repeat a flight with independent seeds through Dask; Tables 1-2 and box plot",
-        description="Fly a trajectory --runs times with seeds seed0, seed0+1, ... (each run on a Dask "
-                    "worker), append every finished run to DIR/runs.jsonl at once, and write "
-                    "DIR/runs.parquet, table1.csv, table2.csv and boxplot.png. Running the same "
-                    "command again skips the finished runs.")
-    p.add_argument("--trajectory", "-t", required=True, metavar="NAME|FILE", help="T1..T6, or a TUM/EuRoC file")
+def _stats_options(p: argparse.ArgumentParser) -> None:
+    add_flight_options(p, seed=False)
     p.add_argument("--runs", "-n", type=integer(minimum=1), required=True, help="number of repetitions")
-    p.add_argument("--out", "-o", required=True, metavar="DIR", help="results folder (created; reused to resume)")
     p.add_argument("--reference", type=number(), metavar="M",
                    help="mean RMSE (m) the t-test compares with; default the paper's mean (T3, T4)")
     add_cluster_options(p)
-    p.set_defaults(func=cmd_stats)
 
 
-def _add_sweep(subparsers) -> None:
-    from .cli_runs import add_cluster_options, cmd_sweep
-
-    p = subparsers.add_parser(
-        "sweep", help="robustness: RMSE, loop closures and energy against one parameter",
-        description="Fly a trajectory with --seeds seeds at every value of one axis (a Rat-SLAM "
-                    "config key TABLE.KEY, simulation.TABLE.KEY, noise_scale or flight_fraction) "
-                    "through Dask, into the same resumable results folder as `slam stats`, and "
-                    "plot RMSE, loop closures and energy against the axis with the point where the "
-                    "SLAM breaks (median RMSE above --break-factor times the nominal's) marked.")
+def _sweep_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--axis", "-a", required=True, metavar="NAME",
                    help="TABLE.KEY (e.g. pose_cells_xyz.exc_current_a), simulation.TABLE.KEY, "
                         "noise_scale or flight_fraction")
     p.add_argument("--values", "-v", required=True, metavar="V1,V2,...", help="the grid, TOML literals")
     p.add_argument("--seeds", type=integer(minimum=1), required=True, help="seeds per value")
-    p.add_argument("--trajectory", "-t", required=True, metavar="NAME|FILE", help="T1..T6, or a TUM/EuRoC file")
-    p.add_argument("--out", "-o", required=True, metavar="DIR", help="results folder (created; reused to resume)")
+    add_flight_options(p, seed=False)
     p.add_argument("--profile", action="append", metavar="NAME|TOML",
                    help="hardware profile of the energy (repeatable; default memristive-paper)")
     p.add_argument("--break-factor", type=number(positive=True), default=2.0,
                    help="the SLAM breaks where the median RMSE exceeds this times the nominal's; default 2")
     add_cluster_options(p)
-    p.set_defaults(func=cmd_sweep)
+
+
+#: the subcommands: name, what it runs, its one-line help, its description, its options
+COMMANDS = (
+    ("simulate", _cmd_simulate, "fly a trajectory in the simulated world; write a dataset folder",
+     "Fly one of the paper's trajectories (T1..T6) or a replayed TUM/EuRoC ground truth in the procedural "
+     "world, with Hector-quadrotor sensor noise, and write a dataset folder (PNG frames, CSV sensors, TUM "
+     "ground truth).", _simulate_options),
+    ("run", _cmd_run, "4-DoF Rat-SLAM on the memristive pose cells; write estimate, metrics, counters",
+     "Run the Rat-SLAM (local view, two PC-MLIF networks, experience map) on a simulated flight or a dataset "
+     "folder and write estimate.tum, groundtruth.tum, odometry.tum, experience_map.csv, metrics.json, "
+     "counters.json, trajectory.png and config.toml (the configuration it ran with: --config config.toml "
+     "flies it again).", _run_options),
+    ("compare", cmd_compare, "Rat-SLAM against a GPS+IMU EKF on the same flight (Table 3)",
+     "Simulate one flight, run the Rat-SLAM and the EKF (GPS position and velocity, IMU accelerometer and "
+     "gyroscope) on it, and write both estimates (TUM), table3.csv beside the paper's numbers and "
+     "compare.png (3-D, x-y, x-z).", _compare_options),
+    ("stats", cmd_stats, "repeat a flight with independent seeds through Dask; Tables 1-2 and box plot",
+     "Fly a trajectory --runs times with seeds seed0, seed0+1, ... (each run on a Dask worker), append every "
+     "finished run to DIR/runs.jsonl at once, and write DIR/runs.parquet, table1.csv, table2.csv and "
+     "boxplot.png. Running the same command again skips the finished runs.", _stats_options),
+    ("sweep", cmd_sweep, "robustness: RMSE, loop closures and energy against one parameter",
+     "Fly a trajectory with --seeds seeds at every value of one axis (a Rat-SLAM config key TABLE.KEY, "
+     "simulation.TABLE.KEY, noise_scale or flight_fraction) through Dask, into the same resumable results "
+     "folder as `slam stats`, and plot RMSE, loop closures and energy against the axis with the point where "
+     "the SLAM breaks (median RMSE above --break-factor times the nominal's) marked.", _sweep_options),
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = Parser(prog="slam", description="memslam: simulated flights and Rat-SLAM")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    _add_simulate(sub)
-    _add_run(sub)
-    _add_compare(sub)
-    _add_stats(sub)
-    _add_sweep(sub)
+    for name, func, help_, description, options in COMMANDS:
+        p = sub.add_parser(name, help=help_, description=description)
+        options(p)
+        p.set_defaults(func=func)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    from hwsim.cli import run
-
-    return run(build_parser(), argv)
+    return run_command(build_parser(), argv)
 
 
 if __name__ == "__main__":

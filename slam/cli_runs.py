@@ -10,23 +10,7 @@ from __future__ import annotations
 import argparse
 import math
 
-__all__ = ["add_cluster_options", "cmd_compare", "cmd_stats", "cmd_sweep"]
-
-
-def add_cluster_options(p: argparse.ArgumentParser) -> None:
-    """The options that ``slam stats`` and ``slam sweep`` share."""
-    from hwsim.cliargs import add_budget_options, integer, number
-
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--workers", type=integer(minimum=0), metavar="N",
-                   help="worker processes of a local Dask cluster (default: one per core; 0: run here, serially)")
-    g.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler, e.g. tcp://10.0.0.5:8786")
-    p.add_argument("--connect-timeout-s", type=number(positive=True, maximum=3600), default=10.0,
-                   help="to reach --scheduler; default 10")
-    p.add_argument("--seed0", type=integer(minimum=0), default=0, help="seed of the first repetition; default 0")
-    p.add_argument("--config", "-c", metavar="TOML", help="Rat-SLAM tables, and [simulation.TABLE] overrides")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
-    add_budget_options(p)
+__all__ = ["cmd_compare", "cmd_stats", "cmd_sweep"]
 
 
 def cmd_compare(args: argparse.Namespace) -> int:

@@ -19,7 +19,7 @@ rate drift, q_b = 2 f sigma_d^2 / rate rad^2/s^3) between frames, and per measur
 bias's change within a). A measurement whose innovation is beyond ``gate_sd`` standard
 deviations is refused (a false match). The heading the loop integrates is the gyroscope's
 minus b's estimate. The loop gives the filter one measurement per run of frames against a
-template (:meth:`slam.ratslam.RatSlam._bias_measurement`): their white noise is one walk.
+template (:meth:`slam.heading.HeadingFromViews.bias_measurement`): their white noise is one walk.
 """
 
 from __future__ import annotations

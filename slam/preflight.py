@@ -1,7 +1,7 @@
 """The input-checking layer of each ``slam`` command, run before any work.
 
 ``check_<command>(args)`` reads every input (configs, trajectories, dataset folders) as
-what it should be, checks the output paths (:mod:`hwsim.guard`), estimates the memory,
+what it should be, checks the output paths (:mod:`hwsim.support`), estimates the memory,
 disk and time of the request from its sizes and refuses it with the estimate when it is
 beyond the machine or a ``--max-*`` limit. It returns what it loaded, so that the work
 reads nothing twice. Errors are one line and name the input.
@@ -19,7 +19,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from hwsim.guard import check_disk, check_memory, check_output_file, check_output_folder, check_time
+from hwsim.support import check_disk, check_memory, check_output_file, check_output_folder, check_time
 
 from .errors import InputError
 
@@ -95,17 +95,18 @@ def _seed(value: int) -> None:
 
 def check_simulate(args: argparse.Namespace):
     """``slam simulate``: (config, plot path or None); the flight's budget checked."""
-    from .simconfig import SimulationConfig, load_config
+    from .config_file import ConfigFile, read_config
 
     if args.out is None and args.plot is None:
         raise InputError("nothing to do: give --out DIR (a dataset folder) and/or --plot [PNG]")
     out = Path(args.out) if args.out is not None else None
     if out is not None:
         check_output_folder(out, force=args.force, what="dataset folder")
-    config = load_config(args.config) if args.config is not None else SimulationConfig()
+    config = (read_config(args.config) if args.config is not None else ConfigFile()).simulation_config()
     if not config.camera.enabled:
-        raise InputError(f"{args.config} [camera]: enabled = false: the front camera gives the frames and cannot be "
-                         "disabled (set [down_camera] enabled = true to record the down camera too)")
+        raise InputError(f"{args.config} [simulation.camera]: enabled = false: the front camera gives the frames "
+                         "and cannot be disabled (set [simulation.down_camera] enabled = true to record the down "
+                         "camera too)")
     if out is not None:
         traj = _check_flight(args.trajectory, config, f"slam simulate {args.trajectory}", args, out=out)
     else:
@@ -126,9 +127,12 @@ def check_simulate(args: argparse.Namespace):
 
 
 def check_run(args: argparse.Namespace):
-    """``slam run``: (config, dataset or None): the dataset folder is read here, in full."""
+    """``slam run``: (Rat-SLAM config, the simulated flight's config or None, dataset or
+    None): a ``--dataset`` folder is read here, in full (its flight is recorded: the
+    config file's ``[simulation]`` does not apply); ``--router`` is applied."""
+    from .config_file import ConfigFile, read_config
     from .folder_io import load_dataset
-    from .ratslam import RatSlamConfig, load_run_config, simulation_config_for
+    from .run_config import simulation_config_for, with_router
 
     if args.dataset and args.trajectory:
         raise InputError(f"give --trajectory or --dataset, not both: --trajectory {args.trajectory} and "
@@ -136,7 +140,10 @@ def check_run(args: argparse.Namespace):
     if not args.dataset and not args.trajectory:
         raise InputError("give --trajectory T1..T6|FILE or --dataset DIR")
     out = check_output_folder(args.out, force=args.force, what="run folder")
-    config = load_run_config(args.config) if args.config else RatSlamConfig()
+    tables = read_config(args.config) if args.config else ConfigFile()
+    config = tables.ratslam_config()
+    if args.router:
+        config = with_router(config, args.router)
     if args.dataset:
         if Path(args.dataset).resolve() == out.resolve():
             raise InputError(f"{args.out}: the output folder is the dataset folder")
@@ -148,42 +155,18 @@ def check_run(args: argparse.Namespace):
         check_memory(net_memory + ds.frames.nbytes * (1 + (ds.down_frames is not None)),
                      f"slam run on {args.dataset} ({len(ds)} frames)", args.max_memory_gb)
         check_time(len(ds) * per_frame, f"slam run on {args.dataset} ({len(ds)} frames)", args.max_hours)
-        return config, ds
-    _check_flight(args.trajectory, simulation_config_for(config), f"slam run {args.trajectory}", args, config)
-    return config, None
+        return config, None, ds
+    sim = tables.simulation_config(simulation_config_for(config))
+    _check_flight(args.trajectory, sim, f"slam run {args.trajectory}", args, config)
+    return config, sim, None
 
 
 def _config_tables(path) -> dict | None:
-    """A ``--config`` TOML as tables; its ``[simulation]`` must hold tables (named by the file)."""
-    from hwsim.params import load_toml_table
+    """A ``--config`` file's tables in the one shape (:func:`slam.config_file.read_config`:
+    every table and key checked, errors naming the file); None without one."""
+    from .config_file import read_config
 
-    if not path:
-        return None
-    tables = load_toml_table(path)
-    sim = tables.get("simulation", {})
-    if not isinstance(sim, dict):
-        raise InputError(f"{path}: simulation = {sim!r}: [simulation] must hold tables such as [simulation.imu]")
-    for key, value in sim.items():
-        if not isinstance(value, dict) and key != "ground_truth_rate_hz":
-            raise InputError(f"{path}: [simulation] {key} = {value!r}: expected a table such as [simulation.imu]")
-    return tables
-
-
-def _check_config_file(path, cfg_tables: dict, sim_tables: dict) -> None:
-    """The tables of a ``--config`` file, each error naming the file: the Rat-SLAM tables
-    and the ``[simulation.*]`` overrides of the flight."""
-    from hwsim.errors import MemslamError
-
-    from .ratslam import config_from_mapping
-    from .runs import normalise_params, simulation_config
-
-    if not path:
-        return
-    cfg = config_from_mapping(cfg_tables, str(path))
-    try:
-        simulation_config(normalise_params({"config": cfg_tables, "simulation": sim_tables}), cfg)
-    except MemslamError as exc:
-        raise InputError(f"{path}: {exc}") from None
+    return read_config(path).tables() if path else None
 
 
 def _run_plan(params_list: list[dict]) -> list[tuple[dict, Any, Any]]:
@@ -205,14 +188,13 @@ def _run_plan(params_list: list[dict]) -> list[tuple[dict, Any, Any]]:
 
 def check_compare(args: argparse.Namespace) -> dict | None:
     """``slam compare``: the config's tables; the flight and the run checked and sized."""
+    from .config_file import split_config
     from .runs import normalise_params
-    from .stats import split_config
 
     _seed(args.seed)
     out = check_output_folder(args.out, force=args.force, what="compare folder")
     tables = _config_tables(args.config)
     cfg_tables, sim_tables = split_config(tables)
-    _check_config_file(args.config, cfg_tables, sim_tables)
     params = normalise_params({"trajectory": args.trajectory, "seed": args.seed, "config": cfg_tables,
                                "simulation": sim_tables})
     [(_, cfg, sim)] = _run_plan([params])
@@ -223,8 +205,7 @@ def check_compare(args: argparse.Namespace) -> dict | None:
 def check_results_folder(path: str | os.PathLike) -> Path:
     """A results folder of ``slam stats`` / ``slam sweep``: new, empty, or one memslam
     wrote (a ``.memslam`` marker or a ``runs.jsonl``): it is resumed, never replaced."""
-    from hwsim.guard import probe_writable
-    from hwsim.io import is_memslam_folder
+    from hwsim.support import is_memslam_folder, probe_writable
 
     from .runstore import RECORDS_FILE
 
@@ -267,13 +248,13 @@ def _runs_budget(plan: list[tuple[dict, Any, Any]], args: argparse.Namespace, wh
 
 def check_stats(args: argparse.Namespace) -> dict | None:
     """``slam stats``: the plan of runs checked and sized, the results folder usable."""
-    from .stats import split_config, stats_params
+    from .config_file import split_config
+    from .stats import stats_params
 
     if args.reference is not None and not math.isfinite(args.reference):
         raise InputError(f"--reference must be a finite number, got {args.reference!r}")
     tables = _config_tables(args.config)
     cfg_tables, sim_tables = split_config(tables)
-    _check_config_file(args.config, cfg_tables, sim_tables)
     if args.runs > MAX_RUNS:
         raise InputError(f"--runs {args.runs}: more than {MAX_RUNS} runs in one command")
     plan = _run_plan(stats_params(args.trajectory, args.runs, args.seed0, cfg_tables, sim_tables))
@@ -286,8 +267,8 @@ def _check_axis(axis) -> None:
     """A config or simulation axis names a table and a key that exist (worded as --axis)."""
     import dataclasses
 
-    from .ratslam import _TABLES as RUN_TABLES
-    from .simconfig import _TABLES as SIM_TABLES
+    from .run_config import RUN_TABLES
+    from .simconfig import SIM_TABLES
 
     if axis.kind == "dataset":
         return
@@ -302,9 +283,8 @@ def _check_axis(axis) -> None:
 
 def check_sweep(args: argparse.Namespace) -> dict | None:
     """``slam sweep``: axis, values, profiles and every run of the grid checked and sized."""
-    from hwsim.energy import load_profile
+    from hwsim import load_profile
 
-    from .stats import split_config
     from .sweep import parse_axis, parse_values, sweep_params
 
     if not args.break_factor > 1:
@@ -312,7 +292,6 @@ def check_sweep(args: argparse.Namespace) -> dict | None:
     for name in args.profile or ["memristive-paper"]:
         load_profile(name)
     tables = _config_tables(args.config)
-    _check_config_file(args.config, *split_config(tables))
     axis = parse_axis(args.axis)
     _check_axis(axis)
     values = parse_values(args.values)

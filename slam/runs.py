@@ -5,8 +5,8 @@ A run is a dictionary of parameters, JSON-able, which identifies it
 
     {"trajectory": "T3",          # T1..T6 or a TUM/EuRoC file (readable by the workers)
      "seed": 7,                    # the flight's seed: world jitter and every sensor's noise
-     "config": {...},              # Rat-SLAM tables, as in `slam run --config` (config_from_mapping)
-     "simulation": {...},          # overrides of the simulated flight's tables ([imu], [gps], ...)
+     "config": {...},              # Rat-SLAM tables of a config file (slam.config_file)
+     "simulation": {...},          # its [simulation.*] tables: the simulated flight's ([imu], [gps], ...)
      "noise_scale": 1.0,           # every noise and drift of the IMU and GPS times this
      "flight_fraction": 1.0}       # fly the first fraction of the flight's duration
 
@@ -14,8 +14,8 @@ A run is a dictionary of parameters, JSON-able, which identifies it
 nominal run of a ``slam sweep`` with the same seed are the same run.
 
 :func:`run_one` is the seam: it maps parameters to ``{"metrics": ..., "counters": ...}``
-(the run's scalar metrics, :attr:`slam.ratslam.RunResult.metrics`, and its counters,
-:meth:`hwsim.energy.RunCounters.to_dict`), and :func:`run_many` maps it (or any function
+(the run's scalar metrics, :attr:`slam.run_metrics.RunResult.metrics`, and its counters,
+:meth:`hwsim.RunCounters.to_dict`), and :func:`run_many` maps it (or any function
 of the same contract, e.g. a test's fake) over runs: serially in this process
 (``workers=0``), on a :class:`dask.distributed.LocalCluster` (``workers=N``, the default
 one per core) or on a running Dask scheduler (``scheduler="tcp://host:8786"``; its
@@ -39,11 +39,10 @@ from __future__ import annotations
 import math
 import os
 import sys
-from dataclasses import asdict, fields, replace
+from dataclasses import fields, replace
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
-from hwsim.errors import MemslamError, ParameterError
-from hwsim.params import params_from_mapping
+from hwsim.support import MemslamError, ParameterError
 
 from .errors import InputError
 from .runstore import RunStore, run_id
@@ -96,10 +95,10 @@ def normalise_params(params: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def ratslam_config(params: Mapping[str, Any]):
-    """The :class:`~slam.ratslam.RatSlamConfig` of a run (its ``config`` tables)."""
-    from .ratslam import config_from_mapping
+    """The :class:`~slam.run_config.RatSlamConfig` of a run (its ``config`` tables)."""
+    from .run_config import ratslam_config_from_mapping
 
-    return config_from_mapping(params.get("config", {}), "run config")
+    return ratslam_config_from_mapping(params.get("config", {}), "run config")
 
 
 def scale_sensor_noise(sim, scale: float):
@@ -118,21 +117,12 @@ def scale_sensor_noise(sim, scale: float):
 
 def simulation_config(params: Mapping[str, Any], config=None):
     """The simulated flight's config of a run: as ``slam run`` flies it for the run's
-    Rat-SLAM config, with the run's ``simulation`` overrides and ``noise_scale``."""
-    from .ratslam import simulation_config_for
+    Rat-SLAM config, with the run's ``simulation`` tables over it and ``noise_scale``."""
+    from .run_config import simulation_config_for
+    from .simconfig import simulation_config_from_mapping
 
     cfg = config if config is not None else ratslam_config(params)
-    sim = simulation_config_for(cfg)
-    for table, values in params.get("simulation", {}).items():
-        if table == "ground_truth_rate_hz":
-            sim = replace(sim, ground_truth_rate_hz=values)
-            continue
-        names = [f.name for f in fields(sim) if f.name != "ground_truth_rate_hz"]
-        if table not in names or not isinstance(values, Mapping):
-            raise ParameterError(f"run simulation: unknown table [{table}] (known: {', '.join(names)})")
-        base = getattr(sim, table)
-        merged = {**asdict(base), **values}
-        sim = replace(sim, **{table: params_from_mapping(type(base), merged, f"run simulation [{table}]")})
+    sim = simulation_config_from_mapping(params.get("simulation", {}), "run simulation", simulation_config_for(cfg))
     scale = float(params.get("noise_scale", 1.0))
     return sim if scale == 1.0 else scale_sensor_noise(sim, scale)
 
@@ -188,7 +178,8 @@ def run_one(params: Mapping[str, Any]) -> dict[str, Any]:
     A pure function of ``params`` (the same parameters give the same metrics, except
     ``wall_time_s`` and ``real_time_factor``): what :func:`run_many` maps.
     """
-    from .ratslam import NetworkSilent, run_ratslam
+    from .loop import NetworkSilent
+    from .ratslam import run_ratslam
 
     p = normalise_params(params)
     cfg = ratslam_config(p)
@@ -201,7 +192,7 @@ def run_one(params: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def silent_record(params: Mapping[str, Any], message: str) -> dict[str, Any]:
-    """The record of a run whose pose-cell network fell silent (``slam.ratslam.NetworkSilent``):
+    """The record of a run whose pose-cell network fell silent (``slam.loop.NetworkSilent``):
     no estimate, so ``rmse_m`` is None and ``network_silent`` says which network and when. The
     statistics leave such runs out and count them; a sweep counts a value where they are
     the majority as broken (:mod:`slam.sweep`)."""

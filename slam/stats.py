@@ -34,9 +34,10 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from .config_file import split_config
 from .errors import InputError
 from .runs import RunFunction, finite_rmse, normalise_params, run_many, run_one
-from .runstore import RunStore
+from .runstore import RunStore, run_id
 
 __all__ = ["run_one", "describe", "runs_test", "table1", "table2", "PAPER_TABLE1", "PAPER_TABLE2", "PAPER_TABLE3",
            "plot_box", "StatsResult", "run_stats", "stats_params", "DEFAULT_PROFILES"]
@@ -177,13 +178,9 @@ def table2(x: Sequence[float], trajectory: str, reference: float | None = None) 
 def plot_box(path, values: Sequence[float], title: str = "", ylabel: str = "RMSE [m]") -> Path:
     """A box plot as Figs. 10-11: box and whiskers (1.5 IQR), the mean as an orange dotted
     line, the runs as points, their histogram in blue, outliers as black circles."""
-    import matplotlib
+    from .plots import pyplot, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from hwsim.io import atomic_path
-
+    plt = pyplot()
     a = np.asarray(values, dtype=np.float64)
     fig, (ax, axh) = plt.subplots(1, 2, figsize=(6.4, 4.2), sharey=True, gridspec_kw={"width_ratios": [1.3, 1]})
     ax.boxplot(a, widths=0.5, showmeans=True, meanline=True, whis=1.5,
@@ -202,16 +199,7 @@ def plot_box(path, values: Sequence[float], title: str = "", ylabel: str = "RMSE
     axh.axhline(float(a.mean()), color="tab:orange", linestyle=":", linewidth=2, label=f"mean {a.mean():.3g}")
     axh.set_xlabel("runs")
     axh.legend(loc="best", fontsize=8)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    out = Path(path)
-    try:
-        with atomic_path(out, suffix=".png") as tmp:
-            fig.savefig(tmp, dpi=110, metadata={"Software": None})
-    finally:
-        plt.close(fig)
-    return out
+    return save_figure(fig, path, title)
 
 
 @dataclass
@@ -238,25 +226,16 @@ def stats_params(trajectory: str, runs: int, seed0: int = 0, config: Mapping[str
                               "simulation": dict(simulation or {})}) for k in range(runs)]
 
 
-def split_config(data: Mapping[str, Any] | None) -> tuple[dict, dict]:
-    """A ``--config`` TOML's Rat-SLAM tables and its ``[simulation.*]`` tables."""
-    data = dict(data or {})
-    sim = data.pop("simulation", {})
-    if not isinstance(sim, Mapping):
-        raise InputError("config: [simulation] must hold tables such as [simulation.imu]")
-    return data, dict(sim)
-
-
 def run_stats(trajectory: str, runs: int, out, workers: int | None = None, scheduler: str | None = None,
               seed0: int = 0, reference: float | None = None, config: Mapping[str, Any] | None = None,
               progress: bool = True, run: RunFunction | None = None, connect_timeout_s: float = 10.0,
               profiles: Sequence[str] = DEFAULT_PROFILES) -> StatsResult:
     """The repetition study of Section 5.3 into folder ``out`` (resumable; see the module doc).
 
-    ``config`` is a parsed ``--config`` TOML: Rat-SLAM tables, and ``[simulation.TABLE]``
-    overrides of the simulated flight. ``run`` replaces :func:`slam.runs.run_one` (tests).
+    ``config`` is a parsed config file (:mod:`slam.config_file`): Rat-SLAM tables, and the
+    simulated flight's ``[simulation.TABLE]``. ``run`` replaces :func:`slam.runs.run_one` (tests).
     """
-    from hwsim.io import atomic_path
+    from hwsim.support import atomic_path
 
     if reference is not None and not math.isfinite(float(reference)):
         raise InputError(f"--reference must be a finite number, got {reference!r}")
@@ -264,7 +243,7 @@ def run_stats(trajectory: str, runs: int, out, workers: int | None = None, sched
     plist = stats_params(trajectory, runs, seed0, cfg, sim)
     store = RunStore(out)
     with store:
-        before = sum(1 for p in plist if _rid(p) in store)
+        before = sum(1 for p in plist if run_id(p) in store)
         try:
             records = run_many(plist, store, run=run, workers=workers, scheduler=scheduler, progress=progress,
                                desc=f"stats {trajectory}", connect_timeout_s=connect_timeout_s)
@@ -285,9 +264,3 @@ def run_stats(trajectory: str, runs: int, out, workers: int | None = None, sched
     name = records[0]["metrics"].get("trajectory", trajectory) if records else trajectory
     plot_box(paths["boxplot"], rmse, title=f"{name}: RMSE of {len(rmse)} runs (seeds {seed0}-{seed0 + runs - 1})")
     return StatsResult(records, t1, t2, len(plist) - before, before, paths, silent)
-
-
-def _rid(params: Mapping[str, Any]) -> str:
-    from .runstore import run_id
-
-    return run_id(params)

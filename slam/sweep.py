@@ -8,7 +8,7 @@ Dask path and the same resumable results store as ``slam stats`` (:mod:`slam.run
 Axes (the name given to ``--axis``):
 
 - ``TABLE.KEY``: any key of the Rat-SLAM config, applied through
-  :func:`slam.ratslam.config_from_mapping` as ``{TABLE: {KEY: value}}`` on top of the base
+  :func:`slam.run_config.ratslam_config_from_mapping` as ``{TABLE: {KEY: value}}`` on top of the base
   ``--config``: e.g. ``pose_cells_xyz.exc_current_a``, and whatever tables the config has
   (device variability, stuck-at faults, read disturb, neuron and memristor parameters):
   an unknown table or key is refused by name before any run starts.
@@ -40,12 +40,13 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from hwsim.errors import ParameterError
+from hwsim import load_profile
+from hwsim.support import ParameterError, atomic_path
 
+from .config_file import split_config
 from .errors import InputError
 from .runs import RunFunction, normalise_params, ratslam_config, run_many, simulation_config
 from .runstore import RunStore, record_energy_j, run_id
-from .stats import split_config
 
 __all__ = ["Axis", "parse_axis", "parse_values", "sweep_params", "summarise", "find_breaks", "plot_sweep",
            "SweepResult", "run_sweep", "DATASET_AXES"]
@@ -215,8 +216,6 @@ def summarise(axis: Axis, grid, nominal_runs, store: RunStore, profiles: Sequenc
     """The per-value table of a sweep (a pandas DataFrame), with ``broken`` per value."""
     import pandas as pd
 
-    from hwsim.energy import load_profile
-
     profs = {name: load_profile(name) for name in profiles}
 
     def agg(runs: list[dict]) -> dict[str, Any]:
@@ -290,13 +289,9 @@ def find_breaks(values: Sequence[Any], broken: Sequence[bool], nominal_value: An
 def plot_sweep(path, table, axis: Axis, breaks: Sequence[Any], profile: str | None, nominal_value: Any) -> Path:
     """RMSE (each seed and the median), loop closures and energy against the axis, with the
     nominal, the break threshold and the break points marked."""
-    import matplotlib
+    from .plots import pyplot, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from hwsim.io import atomic_path
-
+    plt = pyplot()
     values = list(table["value"])
     numeric = _numeric(values)
     xs = np.array(values, float) if numeric else np.arange(len(values), dtype=float)
@@ -361,15 +356,7 @@ def plot_sweep(path, table, axis: Axis, breaks: Sequence[Any], profile: str | No
         if not numeric:
             ax.set_xticks(xs)
             ax.set_xticklabels([str(v) for v in values], rotation=30, fontsize=8)
-    fig.suptitle(f"sweep of {axis.name}: {int(table['n'].min())} seed(s) per value")
-    fig.tight_layout()
-    out = Path(path)
-    try:
-        with atomic_path(out, suffix=".png") as tmp:
-            fig.savefig(tmp, dpi=110, metadata={"Software": None})
-    finally:
-        plt.close(fig)
-    return out
+    return save_figure(fig, path, f"sweep of {axis.name}: {int(table['n'].min())} seed(s) per value")
 
 
 @dataclass
@@ -390,9 +377,6 @@ def run_sweep(axis: str, values, seeds: int, trajectory: str, out, workers: int 
               profiles: Sequence[str] = ("memristive-paper",), break_factor: float = 2.0, progress: bool = True,
               run: RunFunction | None = None, connect_timeout_s: float = 10.0) -> SweepResult:
     """A robustness sweep into folder ``out`` (resumable; see the module docstring)."""
-    from hwsim.energy import load_profile
-    from hwsim.io import atomic_path
-
     if not (isinstance(break_factor, (int, float)) and math.isfinite(break_factor) and break_factor > 1):
         raise InputError(f"--break-factor must be a number > 1, got {break_factor!r}")
     profiles = list(profiles) or ["memristive-paper"]

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hwsim.errors import ParameterError
+from hwsim.support import ParameterError
 from slam.datasets import (
     BagTopics,
     Dataset,
@@ -383,7 +383,7 @@ def test_config_from_toml(tmp_path):
     with pytest.raises(ParameterError, match="widht_px"):
         load_config(f)
     f.write_text("[lidar]\nrate_hz = 10\n")
-    with pytest.raises(ParameterError, match="'lidar'"):
+    with pytest.raises(ParameterError, match=r"unknown table \[lidar\]"):
         load_config(f)
     f.write_text("[camera\n")
     with pytest.raises(ParameterError, match="invalid TOML"):

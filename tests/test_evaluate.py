@@ -30,7 +30,7 @@ def test_a_config_reaches_the_loop_and_the_flight(evaluate):
     assert cfg.pose_cells_yaw.bias_a == 0.0
     assert sim.imu.gyro_noise_rad_s[2] == pytest.approx(0.06)   # the override, then the noise scale
     assert sim.down_camera.enabled                              # what the default odometry needs
-    from slam.ratslam import RatSlamConfig
+    from slam.run_config import RatSlamConfig
 
     default_cfg, default_sim = evaluate.configs("visual_inertial", False)   # no --config: the defaults
     assert default_cfg.ratslam == RatSlamConfig().ratslam and default_sim.imu.gyro_noise_rad_s[2] == 0.015

@@ -247,8 +247,7 @@ def bad_file(name: str, content_docs: st.SearchStrategy) -> st.SearchStrategy[tu
 
 
 # the device parameters of validate, figures, fmu build and cosim
-from hwsim.energy import Profile  # noqa: E402
-from hwsim.params import MemristorParams, NeuronParams  # noqa: E402
+from hwsim import MemristorParams, NeuronParams, Profile  # noqa: E402
 
 DEVICE_TABLES = {"neuron": NeuronParams, "memristor": MemristorParams}
 DEVICE_DOCS = st.one_of(
@@ -261,8 +260,8 @@ DEVICE_DOCS = st.one_of(
                      ({"neuron": {"reset": "balanced"}}, ("reset",))]))
 
 # slam configs: the simulated flight's tables, and the Rat-SLAM tables
-from slam.ratslam import _TABLES as RUN_TABLES  # noqa: E402
-from slam.simconfig import _TABLES as SIM_TABLES  # noqa: E402
+from slam.run_config import RUN_TABLES  # noqa: E402
+from slam.simconfig import SIM_TABLES  # noqa: E402
 
 # the classes of hwsim and of the flight bound every magnitude; the Rat-SLAM classes bound
 # those a run would choke on (pose-cell currents, template sizes, loop counts:
@@ -272,9 +271,11 @@ RUN_PHYSICAL = {"neuron", "memristor", "crossbar"}
 SIM_DOCS = bad_table_doc(SIM_TABLES, physical=SIM_PHYSICAL, top_level={"ground_truth_rate_hz": 100.0})
 RUN_DOCS = bad_table_doc(RUN_TABLES, physical=RUN_PHYSICAL, inf_ok={("experience_map", "max_match_distance_m"),
                                                                         ("ratslam", "inject_max_cells")})
-# compare, stats and sweep take the Rat-SLAM tables and [simulation.TABLE] overrides
+# every command takes one file shape (slam.config_file): the Rat-SLAM tables and the flight's
+# [simulation.TABLE]; the flight's tables at the top (the shape slam simulate took) read as the same
 COMBINED_DOCS = st.one_of(RUN_DOCS, SIM_DOCS.filter(lambda d: "ground_truth_rate_hz" not in d[0]).map(
     lambda d: ({"simulation": d[0]}, d[1])))
+CONFIG_DOCS = st.one_of(COMBINED_DOCS, SIM_DOCS)
 
 
 # trajectories (TUM)
@@ -616,8 +617,8 @@ def test_fuzz_cosim(case):
     WORD.filter(lambda w: w.upper() not in {f"T{k}" for k in range(1, 7)} and w not in (
         "zigzag", "return_to_launch", "point_to_point", "square", "spiral", "return_home")).map(
         lambda w: Case(["simulate", "-t", w, "--out", "ds"], {}, (w,))),
-    bad_file("c.toml", SIM_DOCS).map(lambda fn: _with_file(["simulate", "-t", "T1", "--out", "ds"], "--config",
-                                                           "c.toml", fn)),
+    bad_file("c.toml", CONFIG_DOCS).map(lambda fn: _with_file(["simulate", "-t", "T1", "--out", "ds"], "--config",
+                                                              "c.toml", fn)),
     flag_case("--seed", bad_int(minimum=0)).map(lambda a: Case(["simulate", "-t", "T1", "--out", "ds", *a[0]], {},
                                                                a[1])),
     flag_case("--max-memory-gb", bad_number(positive=True)).map(
@@ -628,7 +629,7 @@ def test_fuzz_cosim(case):
     bad_output_file("fig.png", (".png",)).map(lambda o: Case(["simulate", "-t", "T1", "--plot", o[0]], o[1], o[2])),
     st.just(Case(["simulate", "-t", "T1"], {}, ("nothing to do",))),
     st.just(Case(["simulate", "-t", "T1", "--out", "ds", "-c", "c.toml"],
-                 {"c.toml": b"[camera]\nenabled = false\n"}, ("c.toml", "enabled"))),
+                 {"c.toml": b"[simulation.camera]\nenabled = false\n"}, ("c.toml", "enabled"))),
 ))
 def test_fuzz_simulate(case):
     run_with_paths("simulate", case)
@@ -645,8 +646,8 @@ def tiny_dataset() -> Path:
 
         atexit.register(shutil.rmtree, d, ignore_errors=True)
         (d / "tiny.tum").write_text("".join(f"{0.1 * k!r} {0.05 * k!r} 0.0 2.0 0 0 0 1\n" for k in range(21)))
-        (d / "c.toml").write_text("[camera]\nwidth_px = 32\nheight_px = 24\n"
-                                  "[down_camera]\nenabled = true\nwidth_px = 32\nheight_px = 24\n")
+        (d / "c.toml").write_text("[simulation.camera]\nwidth_px = 32\nheight_px = 24\n"
+                                  "[simulation.down_camera]\nenabled = true\nwidth_px = 32\nheight_px = 24\n")
         with chdir(d):
             code, _, err = call(slam_main, ["simulate", "-t", "tiny.tum", "--out", "ds", "-c", "c.toml",
                                             "--no-progress"])
@@ -731,8 +732,8 @@ def _apply_damage(root: Path, damage) -> tuple[str, ...]:
 @fuzz("run")
 @given(st.one_of(
     DAMAGES.map(lambda dm: ("dataset", dm)),
-    bad_file("c.toml", RUN_DOCS).map(lambda fn: ("case", _with_file(["run", "-t", "T1", "--out", "o"], "--config",
-                                                                      "c.toml", fn))),
+    bad_file("c.toml", CONFIG_DOCS).map(lambda fn: ("case", _with_file(["run", "-t", "T1", "--out", "o"], "--config",
+                                                                         "c.toml", fn))),
     bad_trajectory().map(lambda fn: ("case", Case(["run", "-t", "flight.tum", "--out", "o"], fn[0], fn[1]))),
     bad_output_folder("o").map(lambda o: ("case", Case(["run", "-t", "T1", "--out", o[0], *o[2]], o[1], o[3]))),
     flag_case("--seed", bad_int(minimum=0)).map(lambda a: ("case", Case(["run", "-t", "T1", "--out", "o", *a[0]], {},
@@ -778,7 +779,7 @@ RUNS_FLAGS = st.one_of(
 @fuzz("compare")
 @given(st.one_of(
     bad_trajectory().map(lambda fn: Case(["compare", "-t", "flight.tum", "--out", "o"], fn[0], fn[1])),
-    bad_file("c.toml", COMBINED_DOCS).map(lambda fn: _with_file(["compare", "-t", "T1", "--out", "o"], "--config",
+    bad_file("c.toml", CONFIG_DOCS).map(lambda fn: _with_file(["compare", "-t", "T1", "--out", "o"], "--config",
                                                                 "c.toml", fn)),
     bad_output_folder("o").map(lambda o: Case(["compare", "-t", "T1", "--out", o[0], *o[2]], o[1], o[3])),
     flag_case("--seed", bad_int(minimum=0)).map(lambda a: Case(["compare", "-t", "T1", "--out", "o", *a[0]], {}, a[1])),
@@ -806,7 +807,7 @@ STATS = ["stats", "-t", "T1", "--runs", "3"]
     flag_case("--reference", bad_number()).map(lambda a: Case([*STATS, "--out", "o", *a[0]], {}, a[1])),
     RUNS_FLAGS.map(lambda a: Case([*STATS, "--out", "o", *a[0]], {}, a[1])),
     bad_trajectory().map(lambda fn: Case(["stats", "-t", "flight.tum", "--runs", "2", "--out", "o"], fn[0], fn[1])),
-    bad_file("c.toml", COMBINED_DOCS).map(lambda fn: _with_file([*STATS, "--out", "o"], "--config", "c.toml", fn)),
+    bad_file("c.toml", CONFIG_DOCS).map(lambda fn: _with_file([*STATS, "--out", "o"], "--config", "c.toml", fn)),
     _results_folder_cases(STATS),
     st.just(Case([*STATS, "--out", "o", "--workers", "2", "--scheduler", "tcp://x:1"], {}, ("--scheduler",))),
 ))
@@ -841,7 +842,7 @@ SWEEP = ["sweep", "-t", "T1", "-a", "noise_scale", "-v", "0.5,1", "--seeds", "1"
     WORD.filter(lambda w: w not in ("digital", "memristive")).map(
         lambda w: Case([*SWEEP, "--out", "o", "--profile", w], {}, (w,))),
     RUNS_FLAGS.map(lambda a: Case([*SWEEP, "--out", "o", *a[0]], {}, a[1])),
-    bad_file("c.toml", COMBINED_DOCS).map(lambda fn: _with_file([*SWEEP, "--out", "o"], "--config", "c.toml", fn)),
+    bad_file("c.toml", CONFIG_DOCS).map(lambda fn: _with_file([*SWEEP, "--out", "o"], "--config", "c.toml", fn)),
     _results_folder_cases(SWEEP),
 ))
 def test_fuzz_sweep(case):

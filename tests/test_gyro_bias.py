@@ -97,7 +97,7 @@ def test_bad_filter_parameters_are_named(field, value):
 
 def test_a_run_against_one_template_fed_every_frame_is_overconfident():
     """Why the loop gives a run of frames against one template to the filter once
-    (slam.ratslam.RatSlam._bias_measurement, docs/design.md#gyro-bias-from-views): their
+    (slam.heading.HeadingFromViews.bias_measurement, docs/design.md#gyro-bias-from-views): their
     white noise is one random walk from the template. Over 300 trials of 10 runs of 20
     frames (ages 0.1-2 s, a new walk per run), the end point of each run keeps the
     filter's error at its stated variance (mean of z^2 within 4 x sqrt(2 / 300) of 1);

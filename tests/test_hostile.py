@@ -28,7 +28,7 @@ from hwsim.cli import main as hwsim
 from slam.cli import main as slam
 
 TINY_TUM = "".join(f"{0.1 * k!r} {0.25 * (0.1 * k) ** 2!r} 0.0 2.0 0 0 0 1\n" for k in range(21))
-SMALL_SIM = "[camera]\nwidth_px = 32\nheight_px = 24\n"
+SMALL_SIM = "[simulation.camera]\nwidth_px = 32\nheight_px = 24\n"
 SMALL_RUN = "[pose_cells_xyz]\nshape = [12, 12, 12]\n[pose_cells_yaw]\nshape = [12, 12, 12]\n"
 COUNTERS = {"format": "memslam-counters", "version": 1, "duration_s": 1.0,
             "networks": {"a": {"n_tiles": 1, "steps": 1000, "n_neurons": 64, "row_activations": 10,
@@ -69,7 +69,7 @@ def dataset(tmp_path_factory) -> Path:
     """A small dataset folder written by `slam simulate` (2 s, 21 frames of 32 x 24, down camera)."""
     d = tmp_path_factory.mktemp("ds")
     (d / "tiny.tum").write_text(TINY_TUM)
-    (d / "c.toml").write_text(SMALL_SIM + "[down_camera]\nenabled = true\nwidth_px = 32\nheight_px = 24\n")
+    (d / "c.toml").write_text(SMALL_SIM + "[simulation.down_camera]\nenabled = true\nwidth_px = 32\nheight_px = 24\n")
     with chdir(d):
         assert call(slam, ["simulate", "-t", "tiny.tum", "--out", "ds", "-c", "c.toml", "--no-progress"])[0] == 0
     return d / "ds"
@@ -229,9 +229,9 @@ def test_reports_are_json_without_infinity(work, capsys):
 
 
 def test_json_writers_refuse_non_finite_numbers(tmp_path):
-    from hwsim.energy import NetworkCounters, RunCounters, save_counters
-    from hwsim.errors import MemslamError, ParameterError
-    from hwsim.io import dumps_json
+    from hwsim import RunCounters, save_counters
+    from hwsim.energy import NetworkCounters
+    from hwsim.support import MemslamError, ParameterError, dumps_json
 
     assert dumps_json({"a": [1.0, math.nan]}, nan_as_null=True) == '{"a": [1.0, null]}'
     with pytest.raises(MemslamError, match=r"x\.a\[1\] = nan"):
@@ -378,7 +378,7 @@ def test_a_signal_while_writing_leaves_no_partial_folder(tmp_path, sig, status):
 def test_a_signal_inside_a_file_writer_removes_its_temporary(tmp_path, sig):
     script = textwrap.dedent(f"""
         import sys, time
-        from hwsim.io import atomic_path
+        from hwsim.support import atomic_path
         with atomic_path({str(tmp_path / 'out.txt')!r}) as tmp:
             tmp.write_text("half")
             print("writing", flush=True)
@@ -465,7 +465,7 @@ def test_an_old_dataset_without_checksums_is_read_with_a_warning(tmp_path, datas
     del doc["files"]
     doc["dataset"]["format_version"] = 1
     (d / "dataset.toml").write_text(tomli_w.dumps(doc))
-    from hwsim.errors import MemslamWarning
+    from hwsim.support import MemslamWarning
 
     with pytest.warns(MemslamWarning, match="no checksums"):
         ds = load_dataset(d)
@@ -541,33 +541,35 @@ def test_usage_errors_are_one_line(work, main, prog, argv, names):
 @pytest.mark.parametrize("key", ["exc_current_a", "bias_a", "view_current_a", "global_inh_a_per_spike"])
 def test_pose_cells_refuse_currents_beyond_any_circuit(key):
     from slam.errors import InputError
-    from slam.ratslam import config_from_mapping
+    from slam.run_config import ratslam_config_from_mapping
 
     with pytest.raises((InputError, ValueError)):
-        config_from_mapping({"pose_cells_xyz": {key: 1e300}})
+        ratslam_config_from_mapping({"pose_cells_xyz": {key: 1e300}})
 
 
 @pytest.mark.parametrize("key, value", [("ring_count", 1e300), ("bearing_count", 10**30),
                                         ("ring_samples", 1e300), ("profile_width_px", 1e300)])
 def test_local_view_refuses_absurd_sizes(key, value):
-    from slam.ratslam import config_from_mapping
+    from slam.run_config import ratslam_config_from_mapping
 
     with pytest.raises(ValueError):
-        config_from_mapping({"local_view": {key: value}})
+        ratslam_config_from_mapping({"local_view": {key: value}})
 
 
 @pytest.mark.parametrize("table, key, value", [("pose_cells_xyz", "decode_steps", 10**30),
                                                ("experience_map", "relaxation_loops", 1e300)])
 def test_loop_counts_must_be_sane_integers(table, key, value):
-    from slam.ratslam import config_from_mapping
+    from slam.run_config import ratslam_config_from_mapping
 
     with pytest.raises(ValueError):
-        config_from_mapping({table: {key: value}})
+        ratslam_config_from_mapping({table: {key: value}})
 
 
 def test_run_metrics_are_valid_json(tmp_path):
-    from hwsim.energy import NetworkCounters, RunCounters
-    from slam.ratslam import RunResult, write_run
+    from hwsim import RunCounters
+    from hwsim.energy import NetworkCounters
+    from slam.run_metrics import RunResult
+    from slam.run_writer import write_run
 
     class Map:
         def to_csv(self, path):
@@ -589,6 +591,6 @@ def test_run_metrics_are_valid_json(tmp_path):
 
 
 def test_the_euler_reference_path_runs():
-    from hwsim.neuron import simulate_neuron
+    from hwsim import simulate_neuron
 
     simulate_neuron(np.full(5, 1.5e-6), dt_s=1e-3, method="euler")

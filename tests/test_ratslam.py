@@ -16,11 +16,15 @@ from slam.datasets import simulate
 from slam.errors import InputError
 from slam.local_view import LocalViewParams
 from slam.odometry import OdometryParams
-from slam.ratslam import (FrameInput, NetworkSilent, RatSlamConfig, RatSlamParams, config_from_mapping, rmse_m, run_ratslam,
-                          simulation_config_for, write_run)
+from slam.frame_source import FrameInput
+from slam.loop import NetworkSilent, RatSlam
+from slam.ratslam import run_ratslam
+from slam.run_config import RatSlamConfig, RatSlamParams, ratslam_config_from_mapping, simulation_config_for
+from slam.run_metrics import rmse_m
+from slam.run_writer import write_run
 from slam.trajectories import write_tum
-from hwsim.errors import ParameterError
-from hwsim.energy import load_counters
+from hwsim import counters_from_dict
+from hwsim.support import ParameterError
 
 #: what `slam run --trajectory` flies: the default odometry ("visual_inertial") needs the
 #: downward camera and the altimeter
@@ -70,7 +74,7 @@ def test_outputs_are_written(short_run):
     assert m["odometry_source"] == "visual_inertial" and m["neuron_reset"] == "alternating"
     assert m["view_camera"] == "down"    # the flight recorded the down camera (the odometry needs it)
     # counters are what `hwsim report` reads: both networks, neuron steps at dt = 1 ms
-    c = load_counters(out / "counters.json")
+    c = counters_from_dict(json.loads((out / "counters.json").read_text()))
     assert set(c.networks) == {"pose_cells_xyz", "pose_cells_yaw"}
     assert c.networks["pose_cells_xyz"].steps == m["neuron_steps"] == 200 + 6000  # settling + 60 frames
     # the crossbar counts a row once per step in which its cell fired (one read pulse); the
@@ -87,7 +91,7 @@ def test_outputs_are_written(short_run):
 
 
 def test_packet_rate_compares_the_first_and_the_last_minute():
-    from slam.ratslam import packet_rate_minutes
+    from slam.run_metrics import packet_rate_minutes
 
     t = np.arange(0.0, 180.0, 0.1)
     fading = np.where(t <= 60.0, 2.0, np.where(t > 120.0, 1.0, 1.5))
@@ -231,19 +235,17 @@ def test_the_pose_cells_decide_the_closure(tmp_path_factory, monkeypatch):
     of before, those views are refused and no true closure is left (before the map chose,
     the packet met a look-alike view of a place 4 m along the first leg instead: a false
     closure)."""
-    from slam import ratslam as R
-
     ds = _triangle(tmp_path_factory, "home")
     blind = RatSlamConfig(ratslam=RatSlamParams(inject_familiar_views=False))
     base, base_blind = run_ratslam(ds), run_ratslam(ds, blind)
-    orig = R.RatSlam.process_frame
+    orig = RatSlam.process_frame
 
     def displaced(self, frame, timing=None):
         if self.frame_index == int(0.6 * len(ds)):
             _restart_packet(self.net_xyz, (3.0, 0.0, 0.0))
         return orig(self, frame, timing)
 
-    monkeypatch.setattr(R.RatSlam, "process_frame", displaced)
+    monkeypatch.setattr(RatSlam, "process_frame", displaced)
     gated = RatSlamConfig(ratslam=RatSlamParams(inject_max_cells=2.0))   # the packet gate of before
     moved, moved_blind, moved_gated = run_ratslam(ds), run_ratslam(ds, blind), run_ratslam(ds, gated)
     print(f"closures (false): base {base.metrics['loop_closures']} ({base.metrics['false_closures']}), moved "
@@ -296,16 +298,16 @@ def test_run_is_deterministic(short_flight):
 
 def test_config_keys_are_checked():
     with pytest.raises((InputError, ParameterError), match="unknown table \\[pose_cell\\]"):
-        config_from_mapping({"pose_cell": {}})
+        ratslam_config_from_mapping({"pose_cell": {}})
     with pytest.raises((InputError, ParameterError), match="unknown key 'sigma'"):
-        config_from_mapping({"pose_cells_xyz": {"sigma": 1.0}})
-    cfg = config_from_mapping({"pose_cells_yaw": {"bias_a": 0.9e-6}})
+        ratslam_config_from_mapping({"pose_cells_xyz": {"sigma": 1.0}})
+    cfg = ratslam_config_from_mapping({"pose_cells_yaw": {"bias_a": 0.9e-6}})
     assert cfg.pose_cells_yaw.shape == RatSlamConfig().pose_cells_yaw.shape and cfg.pose_cells_yaw.bias_a == 0.9e-6
 
 
 def test_a_silenced_heading_network_ends_the_run(short_flight):
     ds = simulate(str(short_flight), seed=0, config=SIM, progress=False)
-    cfg = config_from_mapping({"pose_cells_yaw": SILENT})
+    cfg = ratslam_config_from_mapping({"pose_cells_yaw": SILENT})
     with pytest.raises(NetworkSilent, match="^pose_cells_yaw: ") as exc:
         run_ratslam(ds, cfg)
     assert "\n" not in str(exc.value)
@@ -375,7 +377,7 @@ def test_rtl_periphery_gives_the_float_run(short_run):
     energy ledger's counts are the registers' readings. Ablation: an 8-bit fraction
     (LSB 1/256 cell per step, 3.9 m/s at 1 ms steps) rounds the commanded rates to 0:
     other spikes."""
-    from slam.ratslam import with_router
+    from slam.run_config import with_router
 
     ds, flt, _ = short_run
     rtl = run_ratslam(ds, with_router(RatSlamConfig(), "rtl"))
@@ -467,7 +469,7 @@ def test_indexed_map_gives_the_run_of_the_plain_search(flight, short_flight, tri
     compares at most every template)."""
     import functools
 
-    import slam.ratslam as ratslam
+    import slam.loop as loop
     from slam.experience_map import ExperienceMap
     from slam.local_view import LocalView
 
@@ -476,8 +478,8 @@ def test_indexed_map_gives_the_run_of_the_plain_search(flight, short_flight, tri
         indexed = run_ratslam(ds)
     else:
         ds, indexed = triangle_runs[flight]
-    monkeypatch.setattr(ratslam, "ExperienceMap", functools.partial(ExperienceMap, spatial_index=False))
-    monkeypatch.setattr(ratslam, "LocalView", functools.partial(LocalView, prune=False))
+    monkeypatch.setattr(loop, "ExperienceMap", functools.partial(ExperienceMap, spatial_index=False))
+    monkeypatch.setattr(loop, "LocalView", functools.partial(LocalView, prune=False))
     plain = run_ratslam(ds)
     assert plain.experience_map._index is None and indexed.experience_map._index is not None
     assert np.array_equal(indexed.estimate_xyz_m, plain.estimate_xyz_m)
@@ -542,30 +544,29 @@ def _old_heading_target(self, key, activity, offset_rad, mid_turn_rad=0.0, rates
     the heading the network decodes now minus the view's offset."""
     inj_xyz = self.net_xyz.injection(key, activity)
     target = float(self.net_yaw.pose_cells()[2]) - offset_rad * self.n_theta / (2.0 * math.pi)
-    shift = int(round(((target - self._link_pose[key][3] + self.n_theta / 2) % self.n_theta) - self.n_theta / 2))
+    shift = int(round(((target - self.view_links[key].pose_cells[3] + self.n_theta / 2) % self.n_theta)
+                      - self.n_theta / 2))
     return inj_xyz, self.net_yaw.injection(key, activity, (0, 0, shift))
 
 
 def _best_match_injects(orig):
     """The injection of a view's best template only (ablation of the nearest-linked match)."""
-    def injections(self, mid_turn_rad=0.0, rates=None):
-        if self._last_view is not None:
-            self._last_view = self._last_view._replace(close_matches=min(1, self._last_view.close_matches))
-        return orig(self, mid_turn_rad, rates)
+    def injections(self, view, mid_turn_rad=0.0, rates=None):
+        if view is not None:
+            view = view._replace(close_matches=min(1, view.close_matches))
+        return orig(self, view, mid_turn_rad, rates)
     return injections
 
 
 def _square_laps(tmp_path_factory, monkeypatch_target=None, laps=3, config=None, injections=None):
     """Laps of an 8 m square at 4 m (20 s each), turning on the spot at each corner; per
     frame the heading network's decoded heading and the map's size."""
-    from slam import ratslam as R
-
     corners = [(0, 0), (8, 0), (8, 8), (0, 8)] * laps + [(0, 0)]
     path = tmp_path_factory.mktemp("square") / "square.tum"
     write_tum(path, *_polygon_flight(corners, 4.0))
     ds = simulate(str(path), seed=0, config=SIM)
     rows = []
-    orig = R.RatSlam.process_frame
+    orig = RatSlam.process_frame
 
     def logged(self, frame, timing=None):
         out = orig(self, frame, timing)
@@ -575,11 +576,11 @@ def _square_laps(tmp_path_factory, monkeypatch_target=None, laps=3, config=None,
 
     mp = pytest.MonkeyPatch()
     try:
-        mp.setattr(R.RatSlam, "process_frame", logged)
+        mp.setattr(RatSlam, "process_frame", logged)
         if monkeypatch_target is not None:
-            mp.setattr(R.RatSlam, "_inject_links", monkeypatch_target)
+            mp.setattr(RatSlam, "inject_links", monkeypatch_target)
         if injections is not None:
-            mp.setattr(R.RatSlam, "_injections", injections(R.RatSlam._injections))
+            mp.setattr(RatSlam, "injections", injections(RatSlam.injections))
         res = run_ratslam(ds, config)
     finally:
         mp.undo()
@@ -651,7 +652,7 @@ def test_revisited_laps_reuse_their_experiences(square_laps):
 def test_experiences_at_minute_counts_the_map_at_each_whole_minute():
     """metrics.json's experiences_at_minute: experiences made up to 60 s, 120 s, ... after
     the first frame (an experience made at exactly a minute counts in it)."""
-    from slam.ratslam import experiences_at_minute
+    from slam.run_metrics import experiences_at_minute
 
     t = 5.0 + np.arange(2000) * 0.1           # 199.9 s from t = 5 s
     made = {0: 0, 1: 5, 2: 600, 3: 700, 4: 1300, 5: 1999}
@@ -659,22 +660,21 @@ def test_experiences_at_minute_counts_the_map_at_each_whole_minute():
     assert experiences_at_minute({0: 0}, t[:500]) == []
 
 
-def _one_view_learnt(ds, params: RatSlamParams):
-    """A loop that has learnt the first frame's down view (the first experience made with
-    it, as a frame's map and learn stages do), and sees it again as the last frame's
-    (familiar) view: what :meth:`RatSlam._injections` decides on."""
-    from slam.ratslam import RatSlam
-
+def _one_view_learnt(ds, params: RatSlamParams, t_s: float = 0.0):
+    """A loop that has learnt the first frame's down view at ``t_s`` (the first experience
+    made with it, as a frame's map and learn stages do), that view's template id, and the
+    view seen again as a familiar one: what :meth:`RatSlam.injections` decides on."""
     slam = RatSlam(RatSlamConfig(ratslam=params), start_xyz_m=ds.position_xyz_m[0],
                    start_yaw_rad=float(ds.yaw_rad[0]), down_camera=SIM.down_camera)
+    slam.t_s = t_s
     xyz, yaw = slam.em.current_pose()
     view = slam.local_view.observe_down(ds.down_frames[0], float(yaw), float(xyz[2]))
     assert view.is_new
     slam.map(view, None)
     slam.learn(view)
-    slam._last_view = view._replace(is_new=False, matches=np.array([view.template_id]), close_matches=1,
-                                    match_offsets_rad=np.array([math.nan]))
-    return slam, view.template_id
+    familiar = view._replace(is_new=False, matches=np.array([view.template_id]), close_matches=1,
+                             match_offsets_rad=np.array([math.nan]))
+    return slam, view.template_id, familiar
 
 
 @pytest.mark.parametrize("gate_m, rise_m, injects", [(0.5, 0.0, True), (0.5, 0.3, True), (0.5, 1.0, False),
@@ -686,11 +686,12 @@ def test_a_view_learnt_at_another_height_does_not_inject(short_dataset, gate_m, 
     only the estimate's height (the altimeter's) moved by ``rise_m``: the view injects
     within ``inject_max_height_m`` and not beyond it; without the gate (1e6 m) it injects
     a metre up as well (the ablation: the packet's distance alone lets it through)."""
-    slam, _ = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0, inject_max_height_m=gate_m))
+    slam, _, familiar = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0,
+                                                                      inject_max_height_m=gate_m))
     z0 = slam.em.current_pose()[0][2]
     slam.em.integrate([0.0, 0.0, rise_m], 0.0)
     assert slam.em.current_pose()[0][2] == pytest.approx(z0 + rise_m)
-    inj_xyz, inj_yaw = slam._injections()
+    inj_xyz, inj_yaw = slam.injections(familiar)
     assert (inj_xyz is not None) == injects and (inj_yaw is not None) == injects
     assert slam.views_injected == int(injects)
 
@@ -706,9 +707,10 @@ def test_views_inject_within_the_packet_gates(short_dataset, gate_cells, off_cel
     (docs/design.md#repeated-laps). (1.9, 0, 1.4) cells is 2.36 cells in one distance,
     which the gate of before refused. With the default (x', y') gate (none, inf) a packet
     7.8 cells off its view's link is pulled back; the z' gate holds."""
-    slam, key = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0, inject_max_cells=gate_cells))
-    slam._link_pose[key][:3] += np.array(off_cells)
-    assert (slam._injections()[0] is not None) == injects
+    slam, key, familiar = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0,
+                                                                        inject_max_cells=gate_cells))
+    slam.view_links[key].pose_cells[:3] += np.array(off_cells)
+    assert (slam.injections(familiar)[0] is not None) == injects
 
 
 @pytest.mark.parametrize("registered", [True, False])
@@ -718,8 +720,8 @@ def test_registered_injection_moves_the_pattern_by_the_remainders(short_dataset,
     fractions of a cell (docs/design.md#registered-injection); off (the default), it is
     injected as learnt. The weighted mean of the pattern's cells (it lies mid-grid, away
     from the wrap) moves by exactly the shift under linear interpolation: to rounding."""
-    slam, key = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0,
-                                                              inject_registered=registered))
+    slam, key, familiar = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0,
+                                                                        inject_registered=registered))
     net = slam.net_xyz
     shape = net.params.shape
 
@@ -729,7 +731,7 @@ def test_registered_injection_moves_the_pattern_by_the_remainders(short_dataset,
 
     base = mean_cell(net.injection(key, 1.0))
     net.phase[:] = [0.3, -0.2, 0.1]
-    moved = mean_cell(slam._injections()[0])
+    moved = mean_cell(slam.injections(familiar)[0])
     want = net.links.offset[key] - net.phase if registered else np.zeros(3)
     assert np.all(np.abs(want[:2]) > 0.05) or not registered   # a shift to see
     np.testing.assert_allclose(moved - base, want, atol=1e-9)
@@ -743,7 +745,7 @@ def test_a_view_of_another_place_is_learnt_here(short_dataset, here, moved_m, le
     template belongs to another place, and the frame is learnt as a new template of this
     one, linked to the packets here (docs/design.md#views-of-this-place). Off (the
     ablation), the look-alike is taken and nothing is learnt."""
-    slam, key = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0, learn_views_here=here))
+    slam, key, _ = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0, learn_views_here=here))
     slam.em.integrate([moved_m, 0.0, 0.0], 0.0)
     frame = FrameInput(None, short_dataset.down_frames[0], 0.1, np.zeros(3), 0.0)
     view = slam.see(frame)
@@ -757,7 +759,7 @@ def test_a_view_of_another_place_is_learnt_here(short_dataset, here, moved_m, le
     slam.map(view, None)
     slam.learn(view)
     if learnt:   # its links are where the loop is now: the next frame here finds it placed
-        assert slam._placed_here(slam.see(frame), slam.em.current_pose()[0]) and slam.local_view.n_templates == 2
+        assert slam.placed_here(slam.see(frame), slam.em.current_pose()[0]) and slam.local_view.n_templates == 2
 
 
 @pytest.mark.parametrize("measured", [True, False])
@@ -767,8 +769,8 @@ def test_a_view_learnt_here_corrects_the_heading_it_measured(short_dataset, meas
     it as by any familiar view's: by -heading_gain x offset (docs/design.md#views-of-this-place;
     without it `laps` seed 0 was 0.505 m against 0.207). The ablation: the same new view
     without a measurement leaves the heading alone."""
-    slam, _ = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0))
-    new = slam._last_view._replace(is_new=True, template_id=7, matches=np.array([7]),
+    slam, _, familiar = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0))
+    new = familiar._replace(is_new=True, template_id=7, matches=np.array([7]),
                                    heading_offset_rad=0.05, heading_measured=measured)
     yaw0 = float(slam.em.current_pose()[1])
     slam.map(new, None)
@@ -784,12 +786,12 @@ def test_views_of_this_place_are_learnt_at_a_steady_height(short_dataset, climb_
     learnt 2.1 m from the template's links (test above), its last view ``climb_m`` lower,
     0.1 s before: 0.05 m/s is level (learnt), 0.5 m/s a climb (not learnt, the view taken
     as the look-alike's)."""
-    from slam.ratslam import LEARN_MAX_CLIMB_M_S
+    from slam.loop import LEARN_MAX_CLIMB_M_S
 
     assert 0.005 / 0.1 < LEARN_MAX_CLIMB_M_S < 0.05 / 0.1
-    slam, key = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0, learn_views_here=True))
+    slam, key, _ = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0, learn_views_here=True))
     slam.em.integrate([2.1, 0.0, 0.0], 0.0)
-    slam._z_prev = float(slam.em.current_pose()[0][2]) - climb_m
+    slam.last_view_height_m = float(slam.em.current_pose()[0][2]) - climb_m
     view = slam.see(FrameInput(None, short_dataset.down_frames[0], 0.1, np.zeros(3), 0.0))
     assert view.is_new == learnt and slam.views_learnt_here == int(learnt)
     assert view.template_id == (1 if learnt else key)
@@ -805,8 +807,7 @@ def test_the_map_chooses_which_look_alike_injects(short_dataset, moved_m, inject
     (a look-alike) is linked where the packet is, the first a cell off, but the second was
     learnt at an experience 4 m on; it injects only where the estimate is nearer that
     experience (chosen by the packet, the rule before, it would inject every time)."""
-    slam, key = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0))
-    familiar = slam._last_view
+    slam, key, familiar = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0))
     # a look-alike: a second template, learnt at the experience made 4 m on along the heading
     xyz, yaw = slam.em.current_pose()
     slam.em.integrate([4.0, 0.0, 0.0], 0.0)
@@ -815,34 +816,32 @@ def test_the_map_chooses_which_look_alike_injects(short_dataset, moved_m, inject
     slam.map(second, None)
     slam.learn(second)
     twin = second.template_id
-    assert slam._link_experience == {key: 0, twin: 1}
+    assert {k: link.experience_id for k, link in slam.view_links.items()} == {key: 0, twin: 1}
     np.testing.assert_allclose(slam.em.positions_of([1])[0] - slam.em.positions_of([0])[0],
                                [4.0 * math.cos(yaw), 4.0 * math.sin(yaw), 0.0], atol=1e-12)
     slam.em.integrate([moved_m - 4.0, 0.0, 0.0], 0.0)   # the estimate moved_m from the first
-    slam._last_view = familiar
-    assert (slam._injections()[0] is not None) == injects
+    assert (slam.injections(familiar)[0] is not None) == injects
     # the packet: the twin's links where it is (learnt without a step between), the first's a cell off
-    assert np.array_equal(slam._link_pose[twin], slam._link_pose[key])
-    slam._link_pose[key] = slam._link_pose[key] + np.array([1.0, 0.0, 0.0, 0.0])
-    slam._last_view = familiar._replace(matches=np.array([key, twin]), close_matches=2,
-                                        match_offsets_rad=np.array([math.nan, math.nan]))
+    links = slam.view_links
+    assert np.array_equal(links[twin].pose_cells, links[key].pose_cells)
+    links[key].pose_cells = links[key].pose_cells + np.array([1.0, 0.0, 0.0, 0.0])
+    both = familiar._replace(matches=np.array([key, twin]), close_matches=2,
+                             match_offsets_rad=np.array([math.nan, math.nan]))
     chosen = []
     orig = slam.net_xyz.injection
     slam.net_xyz.injection = lambda k, *a: (chosen.append(k), orig(k, *a))[1]
-    slam._injections()
+    slam.injections(both)
     assert chosen == [key if moved_m < 2.0 else twin]
     slam.em.integrate([4.0 - moved_m, 0.0, 0.0], 0.0)   # the estimate where the twin was learnt
-    slam._injections()
+    slam.injections(both)
     assert chosen[-1] == twin
 
 
 def _z_after_a_slip(ds, params: RatSlamParams, slip_frame: int):
     """The (x', y', z') packet's decoded z' per frame, with the packet moved up one cell on
     z' at ``slip_frame`` (restarted there, as in the displaced-packet ablation)."""
-    from slam import ratslam as R
-
     rows = []
-    orig = R.RatSlam.process_frame
+    orig = RatSlam.process_frame
 
     def slipped(self, frame, timing=None):
         if self.frame_index == slip_frame:
@@ -857,7 +856,7 @@ def _z_after_a_slip(ds, params: RatSlamParams, slip_frame: int):
 
     mp = pytest.MonkeyPatch()
     try:
-        mp.setattr(R.RatSlam, "process_frame", slipped)
+        mp.setattr(RatSlam, "process_frame", slipped)
         res = run_ratslam(ds, RatSlamConfig(ratslam=params))
     finally:
         mp.undo()
@@ -886,11 +885,11 @@ def test_views_pull_a_slipped_z_back(tmp_path_factory):
 
 
 def test_heading_weight_is_the_gain_of_the_gyro_error_since_the_template():
-    """slam.ratslam.heading_weight: P / (P + R) with P = q_w a + q_d t a^2 from the default
+    """slam.heading.heading_weight: P / (P + R) with P = q_w a + q_d t a^2 from the default
     z gyroscope (white noise 0.015 rad/s at 100 Hz, Hector's drift 0.1 rad/s at 1/3600 Hz)
     and R = (0.17 degrees)^2: by hand at one point; 0 at age 0, rising with the age and with
     the time flown (the drift grows from launch), 1 where the age is unknown."""
-    from slam.ratslam import heading_weight
+    from slam.heading import heading_weight
 
     q_w = 0.015**2 / 100.0
     q_d = 2.0 / 3600.0 * 0.1**2 / 100.0
@@ -913,13 +912,13 @@ def test_a_young_template_corrects_the_heading_less(short_dataset, by_age, age_s
     offset, weight = heading_weight(age, t): 0.2 s a few per cent, a minute nearly all. The
     ablation: off, the full -heading_gain x offset whatever the age. With the bias filter
     (``bias``) the weight's drift term is the filter's variance (#gyro-bias-from-views)."""
-    from slam.ratslam import heading_weight
+    from slam.heading import heading_weight
 
-    slam, key = _one_view_learnt(short_dataset, RatSlamParams(inject_min_age_templates=0, heading_by_age=by_age,
-                                                              gyro_bias_from_views=bias))
+    slam, key, familiar = _one_view_learnt(short_dataset, RatSlamParams(
+        inject_min_age_templates=0, heading_by_age=by_age, gyro_bias_from_views=bias), t_s=70.0 - age_s)
     slam.t_s = 70.0
-    slam._link_time[key] = slam.t_s - age_s
-    view = slam._last_view._replace(heading_offset_rad=0.05, heading_measured=True, heading_template_id=key)
+    assert slam.view_links.age_s(key, slam.t_s) == pytest.approx(age_s, abs=1e-12)
+    view = familiar._replace(heading_offset_rad=0.05, heading_measured=True, heading_template_id=key)
     yaw0 = float(slam.em.current_pose()[1])
     slam.map(view, None)
     turned = float(slam.em.current_pose()[1]) - yaw0
@@ -968,7 +967,7 @@ def test_a_bias_measurement_is_free_of_the_loops_own_turns(offset_gyro_dataset):
     measures about +0.03 (its noise: 0.17 degrees), the filter is given the offset less
     0.03 exactly, about 0 (no bias)."""
     ds = offset_gyro_dataset   # at 4 m: the down view is centred on the nadir and measures its heading
-    slam, key = _one_view_learnt(ds, RatSlamParams(inject_min_age_templates=0, gyro_bias_from_views=True))
+    slam, key, _ = _one_view_learnt(ds, RatSlamParams(inject_min_age_templates=0, gyro_bias_from_views=True))
     given = []
     update = slam.gyro_bias.update
     slam.gyro_bias.update = lambda y, a: given.append((y, a)) or update(y, a)
@@ -991,21 +990,21 @@ def test_a_run_of_measurements_against_one_template_counts_once(short_dataset):
     the run ends (another template measured, or none), and a later run against the same
     template only its increment since then. The ablation of the idea is the filter fed
     every frame: each of a run's frames would count as news (docs/design.md#gyro-bias-from-views)."""
-    slam, key = _one_view_learnt(short_dataset, RatSlamParams(gyro_bias_from_views=True))
+    slam, key, _ = _one_view_learnt(short_dataset, RatSlamParams(gyro_bias_from_views=True))
     given = []
     slam.gyro_bias.update = lambda y, a: given.append((y, a)) or True
-    slam._link_c[key + 1] = slam._link_c[key]
+    heading, c = slam.heading, slam.view_links[key].heading_c_rad   # a second template at the same c
     for age in (0.1, 0.2, 0.3):          # a run against the template: nothing yet
-        slam._bias_measurement(key, 0.001 * age, age)
+        heading.bias_measurement(key, c, 0.001 * age, age)
     assert given == []
-    slam._bias_measurement(key + 1, 0.0, 0.1)   # another template: the first run ends, once
+    heading.bias_measurement(key + 1, c, 0.0, 0.1)   # another template: the first run ends, once
     assert given == [(pytest.approx(0.0003), pytest.approx(0.3))]
-    slam._bias_measurement(-1, None, math.nan)   # no measurement: the second run ends
+    heading.bias_measurement(-1, None, None, math.nan)   # no measurement: the second run ends
     assert len(given) == 2 and given[1] == (pytest.approx(0.0), pytest.approx(0.1))
-    slam._bias_measurement(key, 0.0010, 1.0)          # the first template again, later
-    slam._bias_measurement(-1, None, math.nan)
+    heading.bias_measurement(key, c, 0.0010, 1.0)          # the first template again, later
+    heading.bias_measurement(-1, None, None, math.nan)
     assert given[2] == (pytest.approx(0.0010 - 0.0003), pytest.approx(1.0 - 0.3))
-    slam._bias_measurement(-1, None, math.nan)    # nothing pending: nothing given
+    heading.bias_measurement(-1, None, None, math.nan)    # nothing pending: nothing given
     assert len(given) == 3
 
 
@@ -1014,8 +1013,6 @@ def test_the_loop_takes_the_bias_off_the_yaw_rate(short_dataset, on):
     """With gyro_bias_from_views the frame's yaw change less the filter's bias times the
     interval turns the map's estimate (and drives the heading network); off (the
     ablation), the gyroscope's yaw change as it is."""
-    from slam.ratslam import RatSlam
-
     slam = RatSlam(RatSlamConfig(ratslam=RatSlamParams(gyro_bias_from_views=on)),
                    start_xyz_m=short_dataset.position_xyz_m[0], start_yaw_rad=0.0, down_camera=SIM.down_camera)
     if on:
@@ -1026,7 +1023,7 @@ def test_the_loop_takes_the_bias_off_the_yaw_rate(short_dataset, on):
     slam.process_frame(FrameInput(ds.frames[1], ds.down_frames[1], 0.1, np.zeros(3), 0.02))
     turned = float(slam.em.current_pose()[1]) - yaw0
     assert turned == pytest.approx(0.02 - (0.01 * 0.1 if on else 0.0), abs=1e-12)
-    assert slam._gyro_yaw == pytest.approx(0.02, abs=1e-15)   # the raw yaw is counted either way
+    assert slam.heading.gyro_yaw_rad == pytest.approx(0.02, abs=1e-15)   # the raw yaw is counted either way
 
 
 def test_the_views_find_a_gyro_bias(offset_gyro_triangle):

@@ -382,7 +382,8 @@ def test_sweep_marks_where_the_slam_breaks(tmp_path):
 
 
 def test_sweep_energy_comes_from_the_counters(tmp_path):
-    from hwsim.energy import NetworkCounters, RunCounters, energy_report, load_profile
+    from hwsim import RunCounters, energy_report, load_profile
+    from hwsim.energy import NetworkCounters
 
     def run_with_counters(params):
         n = 1000 * (1 + params["seed"])
@@ -395,7 +396,7 @@ def test_sweep_energy_comes_from_the_counters(tmp_path):
 
     r = run_sweep("flight_fraction", "0.5,1", 2, "T3", tmp_path / "w", workers=0, run=run_with_counters,
                   profiles=["memristive-scaled"], progress=False)
-    from hwsim.energy import counters_from_dict
+    from hwsim import counters_from_dict
 
     expected = [energy_report(counters_from_dict(run_with_counters(normalise_params({"seed": s}))["counters"]),
                               load_profile("memristive-scaled")).total_energy_j for s in (0, 1)]
