@@ -1,7 +1,10 @@
-"""The ``slam simulate`` command (issue 4): outputs, progress, one-line errors."""
+"""The ``slam simulate`` command (issue 4): outputs, progress, one-line errors; the one
+config file of every command (slam.config_file), its shipped examples, and the config.toml
+that ``slam run`` writes."""
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import subprocess
@@ -10,14 +13,22 @@ from pathlib import Path
 
 import pytest
 
+import slam
+from hwsim.support import ParameterError
 from slam.cli import main
+from slam.config_file import config_tables, config_text, read_config, split_config
 from slam.datasets import load_dataset
+from slam.run_config import RatSlamConfig, RatSlamParams, simulation_config_for
+
+EXAMPLES = sorted((Path(slam.__file__).resolve().parent / "examples").glob("*.toml"))
+#: the fields of metrics.json that are wall times (they differ from run to run)
+TIMINGS = ("wall_time_s", "real_time_factor", "time_per_frame_s")
 
 
 @pytest.fixture()
 def small_config(tmp_path) -> Path:
     f = tmp_path / "small.toml"
-    f.write_text("[camera]\nwidth_px = 32\nheight_px = 24\n")
+    f.write_text("[simulation.camera]\nwidth_px = 32\nheight_px = 24\n")
     return f
 
 
@@ -74,8 +85,10 @@ def test_existing_folder_needs_force(tmp_path, small_config, short_flight, capsy
 @pytest.mark.parametrize("trajectory, config_text, pattern", [
     ("T7", None, "unknown trajectory 'T7'"),
     ("BAD", None, r"bad\.tum:2: timestamp not increasing"),
-    ("T1", "[camera]\nwidht_px = 3\n", "unknown key 'widht_px'"),
+    ("T1", "[simulation.camera]\nwidht_px = 3\n", "unknown key 'widht_px'"),
+    ("T1", "[camera]\nwidht_px = 3\n", "unknown key 'widht_px'"),      # the flight's tables at the top
     ("T1", "[imu]\naccel_noise_m_s2 = [0.1, nan, 0.1]\n", "accel_noise_m_s2"),
+    ("T1", "[ratslam]\nheading_gain = 2.0\n", "heading_gain"),         # every table is checked
     ("missing.txt", None, r"missing\.txt: file not found"),
 ])
 def test_bad_input_is_one_line_exit_2_nothing_written(tmp_path, capsys, trajectory, config_text, pattern):
@@ -111,3 +124,102 @@ def test_command_line_has_no_traceback(tmp_path):
     assert proc.stderr.startswith("slam: error: unknown trajectory") and "Traceback" not in proc.stderr
     assert proc.stderr.count("\n") == 1 and proc.stdout == ""
     assert not (tmp_path / "x").exists()
+
+
+def _metrics(folder: Path) -> dict:
+    m = json.loads((folder / "metrics.json").read_text())
+    return {k: v for k, v in m.items() if k not in TIMINGS}
+
+
+def test_the_config_shapes_read_as_one(tmp_path):
+    """One shape: the Rat-SLAM's tables and the flight's under [simulation]; the flight's
+    tables at the top (the shape `slam simulate` took) and a dataset.toml read as the same
+    file; a table given both ways, or a [simulation] that holds no tables, is refused in
+    one line naming the file."""
+    body = "[ratslam]\nheading_gain = 0.2\n"
+    files = {"new": body + "[simulation.imu]\ngyro_noise_rad_s = [0.0, 0.0, 0.02]\n",
+             "top": body + "[imu]\ngyro_noise_rad_s = [0.0, 0.0, 0.02]\n"}
+    read = {}
+    for name, text in files.items():
+        (tmp_path / f"{name}.toml").write_text(text)
+        read[name] = read_config(tmp_path / f"{name}.toml")
+    assert read["new"].tables() == read["top"].tables() == {
+        "ratslam": {"heading_gain": 0.2}, "simulation": {"imu": {"gyro_noise_rad_s": [0.0, 0.0, 0.02]}}}
+    assert read["new"].ratslam_config().ratslam.heading_gain == 0.2
+    assert read["top"].simulation_config().imu.gyro_noise_rad_s == (0.0, 0.0, 0.02)
+    recorded = {"dataset": {"name": "T1"}, "config": {"ground_truth_rate_hz": 50.0, "gps": {"rate_hz": 2.0}}}
+    assert split_config(recorded) == ({}, {"ground_truth_rate_hz": 50.0, "gps": {"rate_hz": 2.0}})
+    for text, words in (("[imu]\nrate_hz = 50.0\n[simulation.imu]\nrate_hz = 50.0\n", "keep [simulation.imu]"),
+                        ("simulation = 3\n", "[simulation] must hold tables"),
+                        ("[simulation]\nimu = 3\n", "expected a table"),
+                        ("[simulation.lidar]\nrate_hz = 1.0\n", "unknown table [lidar]"),
+                        ("[lidar]\nrate_hz = 1.0\n", "unknown table [lidar]")):
+        (tmp_path / "bad.toml").write_text(text)
+        with pytest.raises(ParameterError) as exc:
+            read_config(tmp_path / "bad.toml")
+        assert words in str(exc.value) and "bad.toml" in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_config_text_reads_back_to_the_same_values(tmp_path):
+    """config_text writes every table of a resolved configuration; read back, it is the same
+    configuration to the last digit: floats, inf (a gate that is off), vectors, strings."""
+    cfg = RatSlamConfig(ratslam=RatSlamParams(heading_gain=0.1 + 0.2, inject_max_cells=math.inf))
+    sim = simulation_config_for(cfg)
+    path = tmp_path / "c.toml"
+    path.write_text(config_text(config_tables(cfg, sim), "a comment\nof two lines"))
+    assert path.read_text().startswith("# a comment\n# of two lines\n")
+    back = read_config(path)
+    assert back.ratslam_config() == cfg and back.ratslam_config().ratslam.heading_gain == 0.1 + 0.2
+    assert back.simulation_config(simulation_config_for(cfg)) == sim
+    assert back.simulation_config() == sim      # every key is written: the base does not matter
+
+
+def test_slam_run_writes_the_config_that_flies_the_same_run(tmp_path, short_flight, capsys):
+    """`slam run` writes config.toml: every table it ran with (here the RTL router of
+    --router), the flight's included; `slam run --config config.toml` with the same flight
+    and seed is the same run (metrics but the wall times, estimate, counters) and writes the
+    same config.toml. A run of a dataset folder writes no [simulation] (its flight is recorded)."""
+    first, again = tmp_path / "first", tmp_path / "again"
+    flight = ["run", "-t", str(short_flight), "--seed", "3", "--no-progress", "--no-plot"]
+    assert main(flight + ["--router", "rtl", "--out", str(first)]) == 0, capsys.readouterr().err
+    text = (first / "config.toml").read_text()
+    assert text.startswith(f"# memslam: the configuration `slam run --trajectory {short_flight} --seed 3` ran with")
+    assert text.count('router = "rtl"') == 2 and "[simulation.imu]" in text and "inject_max_cells = inf" in text
+    assert main(flight + ["--config", str(first / "config.toml"), "--out", str(again)]) == 0, capsys.readouterr().err
+    assert (again / "config.toml").read_text() == text
+    assert _metrics(again) == _metrics(first) and _metrics(first)["router"]["pose_cells_xyz"] == "rtl"
+    for name in ("estimate.tum", "counters.json", "experience_map.csv"):
+        assert (again / name).read_bytes() == (first / name).read_bytes(), name
+    ds = tmp_path / "ds"
+    (tmp_path / "down.toml").write_text("[simulation.down_camera]\nenabled = true\n")
+    assert main(["simulate", "-t", str(short_flight), "-c", str(tmp_path / "down.toml"), "--out", str(ds),
+                 "--no-progress"]) == 0
+    assert main(["run", "-d", str(ds), "--out", str(tmp_path / "d"), "--no-progress", "--no-plot"]) == 0
+    text = (tmp_path / "d" / "config.toml").read_text()
+    assert "[simulation" not in text and f"--dataset {ds}" in text and "[pose_cells_yaw]" in text
+
+
+def test_the_examples_ship():
+    """slam/examples/*.toml ship with the package (pyproject's package-data) and cover the
+    flight's tables, the Rat-SLAM's, an ablation and the RTL periphery."""
+    names = {p.stem for p in EXAMPLES}
+    assert {"quick", "rtl_periphery", "noisy_imu", "no_view_corrections", "front_camera"} <= names
+    pyproject = (Path(slam.__file__).resolve().parent.parent / "pyproject.toml").read_text()
+    assert '"examples/*.toml"' in pyproject
+
+
+@pytest.mark.parametrize("example", EXAMPLES, ids=lambda p: p.stem)
+def test_an_example_config_flies(example, tmp_path, short_flight, capsys):
+    """Each shipped example is a config of every command: `slam run` flies the 2 s flight with
+    it, and the run's config.toml is the example resolved (its settings over the defaults);
+    `slam simulate` takes it too."""
+    tables = read_config(example)
+    out = tmp_path / "run"
+    assert main(["run", "-t", str(short_flight), "-c", str(example), "--out", str(out), "--no-progress",
+                 "--no-plot"]) == 0, capsys.readouterr().err
+    assert _metrics(out)["frames"] == 21
+    cfg = tables.ratslam_config()
+    resolved = read_config(out / "config.toml")
+    assert resolved.ratslam_config() == cfg
+    assert resolved.simulation_config() == tables.simulation_config(simulation_config_for(cfg))
+    assert main(["simulate", "-t", str(short_flight), "-c", str(example), "--plot", str(tmp_path / "f.png")]) == 0
