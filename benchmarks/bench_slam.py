@@ -37,9 +37,11 @@ from pathlib import Path
 
 import numpy as np
 
-from hwsim.io import atomic_write_text
+from hwsim.support import atomic_write_text
 from slam.datasets import simulate
-from slam.ratslam import WORK_COUNTS, run_ratslam, simulation_config_for
+from slam.ratslam import run_ratslam
+from slam.run_config import simulation_config_for
+from slam.run_metrics import WORK_COUNTS
 from slam.simulation import simulate_stream
 
 RESULTS = Path(__file__).parent / "results"

@@ -36,9 +36,10 @@ RATE_TOLERANCE = 0.20    # issue 11: the last minute's spikes per step within 20
 def fly(flight: str, seed: int, reset: str) -> dict:
     from dataclasses import replace
 
-    from hwsim.energy import energy_report, load_profile
+    from hwsim import energy_report, load_profile
     from slam.datasets import simulate
-    from slam.ratslam import RatSlamConfig, run_ratslam, simulation_config_for
+    from slam.ratslam import run_ratslam
+    from slam.run_config import RatSlamConfig, simulation_config_for
 
     default = RatSlamConfig()
     cfg = replace(default, neuron=replace(default.neuron, reset=reset))
@@ -77,12 +78,9 @@ def verdict(run: dict) -> list[str]:
 
 
 def plot(runs: list[dict], path: Path, quantiles) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from slam.plots import pyplot, save_figure
 
-    from hwsim.io import atomic_path
-
+    plt = pyplot()
     nets = ("pose_cells_xyz", "pose_cells_yaw")
     fig, axes = plt.subplots(2, 2, figsize=(12, 6.4), sharex=True)
     for run, style in zip(runs, ("-", "--")):
@@ -103,13 +101,7 @@ def plot(runs: list[dict], path: Path, quantiles) -> None:
         ax.grid(True, alpha=0.3)
     axes[0][0].legend(fontsize=7)
     axes[1][0].legend(fontsize=7)
-    fig.suptitle("memristance and packet activity over a 10-minute flight with a 2-minute hover")
-    fig.tight_layout()
-    try:
-        with atomic_path(path, suffix=".png") as tmp:
-            fig.savefig(tmp, dpi=100, metadata={"Software": None})
-    finally:
-        plt.close(fig)
+    save_figure(fig, path, "memristance and packet activity over a 10-minute flight with a 2-minute hover", dpi=100)
 
 
 def main() -> None:
@@ -118,8 +110,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results"))
     args = ap.parse_args()
-    from hwsim.io import atomic_write_text, dumps_json
-    from slam.ratslam import DRIFT_QUANTILES
+    from hwsim.support import atomic_write_text, dumps_json
+    from slam.run_metrics import DRIFT_QUANTILES
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -42,8 +42,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from hwsim.energy import load_profile  # noqa: E402
-from hwsim.io import atomic_dir, atomic_write_text  # noqa: E402
+from hwsim import load_profile  # noqa: E402
+from hwsim.support import atomic_dir, atomic_write_text  # noqa: E402
 from slam.stats import PAPER_TABLE3  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

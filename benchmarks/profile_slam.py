@@ -5,7 +5,7 @@
 ``--short`` flies the 6 s flight of tests/test_ratslam.py (4 m forward, a 45 degree turn,
 a 1 m climb), where the construction of the two pose-cell networks dominates; a
 trajectory (T1..T6, a TUM file) shows the per-frame stages. The flight is simulated as
-`slam run --trajectory` does (:func:`slam.ratslam.simulation_config_for`), and both the
+`slam run --trajectory` does (:func:`slam.run_config.simulation_config_for`), and both the
 simulation and :func:`slam.ratslam.run_ratslam` are profiled. Prints the wall time of
 each, the loop's stage times (``timing_s``) and the profile's top entries by cumulative
 and by own time. Run it twice after a change of a compiled kernel: the first run
@@ -25,7 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from slam.datasets import simulate
-from slam.ratslam import run_ratslam, simulation_config_for
+from slam.ratslam import run_ratslam
+from slam.run_config import simulation_config_for
 from slam.trajectories import write_tum
 
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from hwsim.io import atomic_write_text
+from hwsim.support import atomic_write_text
 
 
 def _fmt(v, digits: int = 3) -> str:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hwsim.errors import ParameterError
+from hwsim.support import ParameterError
 
 from .dataset import Dataset, GroundTruth
 from .errors import InputError

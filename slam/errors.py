@@ -1,8 +1,8 @@
-"""Errors of the slam layer (all are :class:`hwsim.errors.MemslamError`)."""
+"""Errors of the slam layer (all are :class:`hwsim.support.MemslamError`)."""
 
 from __future__ import annotations
 
-from hwsim.errors import MemslamError
+from hwsim.support import MemslamError
 
 __all__ = ["InputError"]
 

@@ -13,7 +13,7 @@ A dataset folder holds::
 Floats are written with 17 significant digits, so a folder reads back to the same
 numbers; nothing in it depends on the clock, so the same seed gives the same bytes.
 A folder is written into a temporary folder beside the target and renamed into place
-(:func:`hwsim.io.atomic_dir`, which also leaves its ``.memslam`` marker).
+(:func:`hwsim.support.atomic_dir`, which also leaves its ``.memslam`` marker).
 
 A folder carries what it declares: ``dataset.toml`` records the number of frames, IMU,
 GPS, altimeter and ground-truth samples and, under ``[files]``, the SHA-256 of every
@@ -40,9 +40,7 @@ import numpy as np
 import tomli_w
 from PIL import Image
 
-from hwsim.errors import MemslamError, MemslamWarning
-from hwsim.guard import check_memory, read_text
-from hwsim.io import MARKER, atomic_dir
+from hwsim.support import MARKER, MemslamError, MemslamWarning, atomic_dir, check_memory, read_text
 
 from .dataset import Dataset, GroundTruth
 from .errors import InputError

@@ -71,7 +71,7 @@ class RunStore:
     """
 
     def __init__(self, folder: str | os.PathLike, create: bool = True) -> None:
-        from hwsim.io import MARKER, folder_mode, is_memslam_folder
+        from hwsim.support import MARKER, folder_mode, is_memslam_folder
 
         self.folder = Path(folder)
         if self.folder.exists() and not self.folder.is_dir():
@@ -233,7 +233,7 @@ class RunStore:
 
     def write_parquet(self, profiles: Iterable[str] = ()) -> Path:
         """Rewrite ``runs.parquet`` (atomically) from every record; returns its path."""
-        from hwsim.io import atomic_path
+        from hwsim.support import atomic_path
 
         frame = records_frame(self.records(), profiles)
         out = self.folder / PARQUET_FILE
@@ -263,8 +263,8 @@ def _flatten(prefix: str, value: Any, out: dict[str, Any]) -> None:
 
 def record_energy_j(rec: Mapping[str, Any], profile) -> float:
     """Total energy (J) of a record's counters on a hardware profile (a name, a TOML path
-    or a :class:`hwsim.energy.Profile`); NaN for a record without counters."""
-    from hwsim.energy import Profile, counters_from_dict, energy_report, load_profile
+    or a :class:`hwsim.Profile`); NaN for a record without counters."""
+    from hwsim import Profile, counters_from_dict, energy_report, load_profile
 
     if not rec.get("counters"):
         return math.nan
@@ -280,7 +280,7 @@ def records_frame(records: list[dict], profiles: Iterable[str] = ()):
     """
     import pandas as pd
 
-    from hwsim.energy import load_profile
+    from hwsim import load_profile
 
     profiles = {name: load_profile(name) for name in profiles}
     rows = []
