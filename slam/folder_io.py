@@ -48,7 +48,7 @@ from .progress import progress_bar
 from .sensors import AltimeterSamples, GpsSamples, ImuSamples, Odometry
 from .trajectories import read_text_lines, read_tum, write_tum, yaw_from_quat_xyzw
 
-__all__ = ["FORMAT_VERSION", "save_dataset", "load_dataset"]
+__all__ = ["FORMAT_VERSION", "save_dataset", "load_dataset", "png_bytes"]
 
 FORMAT_VERSION = 2
 #: the format versions :func:`load_dataset` reads (1: without checksums)
@@ -78,7 +78,8 @@ def _csv_text(header: list[str], columns: list[np.ndarray], extra: list[list[str
     return "\n".join(lines) + "\n"
 
 
-def _png_bytes(img: np.ndarray) -> bytes:
+def png_bytes(img: np.ndarray) -> bytes:
+    """An 8-bit grayscale frame as the bytes of its PNG file (the same image, the same bytes)."""
     buf = io.BytesIO()
     Image.fromarray(img, mode="L").save(buf, format="PNG", compress_level=6)
     return buf.getvalue()
@@ -105,9 +106,9 @@ def _save_dataset(dataset: Dataset, out: Path, overwrite: bool, progress: bool) 
             for i, row in enumerate(names):
                 row.append(f"down/{i:06d}.png")
         for i in progress_bar(range(len(dataset)), len(dataset), "write frames", progress):
-            (tmp / names[i][0]).write_bytes(_png_bytes(dataset.frames[i]))
+            (tmp / names[i][0]).write_bytes(png_bytes(dataset.frames[i]))
             if dataset.down_frames is not None:
-                (tmp / names[i][1]).write_bytes(_png_bytes(dataset.down_frames[i]))
+                (tmp / names[i][1]).write_bytes(png_bytes(dataset.down_frames[i]))
         od = dataset.odometry
         (tmp / "frames.csv").write_text(_csv_text(header, [np.arange(len(dataset)), od.t_s, od.velocity_body_m_s,
                                                            od.yaw_rate_rad_s], names))

@@ -129,7 +129,7 @@ def test_save_never_leaves_half_a_folder(t4, tmp_path, monkeypatch):
     import slam.folder_io as mod  # the folder writer
 
     calls = {"n": 0}
-    real = mod._png_bytes
+    real = mod.png_bytes
 
     def failing(img):
         calls["n"] += 1
@@ -137,11 +137,11 @@ def test_save_never_leaves_half_a_folder(t4, tmp_path, monkeypatch):
             raise OSError(28, "No space left on device")
         return real(img)
 
-    monkeypatch.setattr(mod, "_png_bytes", failing)
+    monkeypatch.setattr(mod, "png_bytes", failing)
     with pytest.raises(InputError, match="cannot write"):
         save_dataset(t4, tmp_path / "ds")
     assert list(tmp_path.iterdir()) == []  # neither the target nor a temporary folder
-    monkeypatch.setattr(mod, "_png_bytes", real)
+    monkeypatch.setattr(mod, "png_bytes", real)
     # an existing folder is kept unless replacing is asked for, and a folder that memslam
     # did not write (no .memslam marker) is kept even then
     (tmp_path / "ds").mkdir()
