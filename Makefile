@@ -12,7 +12,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.memslam-installed
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: demo test test-quick system venv brian2-venv figures report bench evaluate rtl-synth clean
+.PHONY: demo test test-quick system venv brian2-venv figures report bench evaluate rtl-synth measurements clean
 
 system:
 	@missing=""; \
@@ -51,6 +51,7 @@ brian2-venv: $(BRIAN2_VENV)/.installed
 
 # the main job on the built-in default: the device check, then Rat-SLAM on T1 and its power
 demo: venv
+	$(PY) -m slam.warmup
 	$(VENV)/bin/hwsim validate --quick
 	mkdir -p out
 	$(VENV)/bin/slam run --trajectory T1 --seed 0 --out out/demo-T1 --force
@@ -58,17 +59,21 @@ demo: venv
 	  --profile memristive-paper --profile memristive-scaled --profile digital-loihi
 
 # every test the README promises: a missing ngspice, libngspice or evo fails by name.
-# One pytest worker per core (pytest-xdist), whole files per worker so that a module's
-# fixtures (the flights several tests share) are built once: the 32x32 SPICE tile, one
-# ngspice run of about 400 s, is the critical path and the rest runs beside it
+# The numba kernels are compiled first, once, both groups side by side (slam.warmup); then
+# one pytest worker per core (pytest-xdist), whole files per worker so that a module's
+# fixtures (the flights several tests share) are built once, the longest files handed out
+# first (tests/conftest.py: LONGEST_FIRST, hence --no-loadscope-reorder)
 PYTEST_WORKERS ?= auto
+PYTEST_DIST := -n $(PYTEST_WORKERS) --dist loadfile --no-loadscope-reorder
 test: venv
-	MEMSLAM_REQUIRE_ALL=1 $(PY) -m pytest -q -n $(PYTEST_WORKERS) --dist loadfile
+	$(PY) -m slam.warmup
+	MEMSLAM_REQUIRE_ALL=1 $(PY) -m pytest -q $(PYTEST_DIST)
 
 # the slow SPICE tiles left out, and a missing tool skips (the summary names it)
 test-quick: venv
 	@echo "make test-quick: skips the slow SPICE tiles and any test whose tool is missing; make test runs everything"
-	MEMSLAM_REQUIRE_ALL=0 $(PY) -m pytest -q -n $(PYTEST_WORKERS) --dist loadfile -m 'not slow'
+	$(PY) -m slam.warmup
+	MEMSLAM_REQUIRE_ALL=0 $(PY) -m pytest -q $(PYTEST_DIST) -m 'not slow'
 
 figures: venv
 	$(VENV)/bin/hwsim figures --out reports/figures --force
@@ -98,6 +103,10 @@ rtl-synth: venv
 
 evaluate: venv
 	$(PY) benchmarks/evaluate_slam.py --out reports/slam
+
+# docs/measurements.md from benchmarks/results/*.json
+measurements: venv
+	$(PY) benchmarks/make_measurements.py
 
 clean:
 	rm -rf $(VENV) $(BRIAN2_VENV) build *.egg-info .pytest_cache

@@ -401,7 +401,10 @@ class PopulationBase:
                 i = np.broadcast_to(i, self.shape)
             except ValueError:
                 raise StimulusError(f"current of shape {i.shape} does not match population shape {self.shape}") from None
-        return np.ascontiguousarray(i).ravel()
+        i = np.ascontiguousarray(i).ravel()
+        # a read-only array (a broadcast scalar, a view of a read-only buffer) is another
+        # argument type to numba: the whole integrator would be compiled a second time
+        return i if i.flags.writeable else i.copy()
 
     def _current(self, current_a: ArrayLike) -> NDArray[np.float64]:
         i = self._shaped(current_a)

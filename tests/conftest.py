@@ -97,3 +97,17 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
         terminalreporter.write_line(f"MISSING {tool}: {why}", red=True, bold=True)
     terminalreporter.write_line(f"the tests that need them {verb}; `make test` installs ngspice "
                                 "(Debian: ngspice, libngspice0), iverilog, yosys and evo", red=True)
+
+
+#: the test files that take longest (benchmarks of `make test`, whole seconds on 2 cores),
+#: handed out first: pytest-xdist gives whole files to its workers (``--dist loadfile``,
+#: ``--no-loadscope-reorder``), and a long file that starts last leaves the other worker idle
+#: (longest-processing-time-first). An order, not a selection: every file still runs.
+LONGEST_FIRST = ("test_ratslam.py", "test_equivalence.py", "test_report.py", "test_tile.py",
+                 "test_pose_cells.py", "test_stats.py", "test_rtl.py", "test_fmu.py", "test_hwsim_cli.py",
+                 "test_local_view.py", "test_slam_cli.py", "test_hostile.py")
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: k for k, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))   # stable: a file keeps its order

@@ -359,3 +359,24 @@ def test_a_non_finite_current_is_refused_before_the_step(backend, n_cells):
     assert (pop.steps, pop.spike_total) == (30, spikes)
     assert pop.step(drive).shape == (n_cells,)   # and it steps on
     assert pop.steps == 31
+
+
+def test_a_read_only_current_compiles_no_second_integrator():
+    """A broadcast scalar (one cell) or a read-only array is another argument type to numba:
+    passed as it is, the whole compiled step (four integrators) would be compiled again.
+    The population hands the kernel a writable copy: one signature, the same doubles."""
+    from hwsim.kernels import population_step
+
+    ro = np.full(3, 2e-6)
+    ro.setflags(write=False)
+    a, b = MLIFPopulation(3, method="series"), MLIFPopulation(3, method="series")
+    one = MLIFPopulation(1, method="exact")
+    for _ in range(40):
+        a.step(ro)
+        b.step(np.full(3, 2e-6))
+        one.step(2e-6)
+    assert np.array_equal(a.v_v, b.v_v) and np.array_equal(a.spike_total, b.spike_total)
+    assert one.spike_total > 0
+    kinds = {sig[1].mutable for sig in population_step.signatures}
+    assert kinds == {True}, population_step.signatures
+    assert not ro.flags.writeable and np.all(ro == 2e-6)    # the caller's array is not touched
