@@ -20,12 +20,12 @@ from .bag_io import BagTopics, read_bag
 from .dataset import Dataset, Frame, GroundTruth
 from .folder_io import FORMAT_VERSION, load_dataset, save_dataset
 from .plots import plot_trajectory
-from .simconfig import SimulationConfig, config_from_mapping, load_config
+from .simconfig import SimulationConfig, load_config, simulation_config_from_mapping
 from .simulation import simulate
 
 __all__ = [
     "SimulationConfig",
-    "config_from_mapping",
+    "simulation_config_from_mapping",
     "load_config",
     "GroundTruth",
     "Frame",

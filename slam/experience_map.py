@@ -360,6 +360,8 @@ class ExperienceMap:
         self.last_scored = 0
         gate = params.max_match_distance_m
         self._index = _GridIndex(gate) if spatial_index and math.isfinite(gate) else None
+        #: whether candidates are searched through the grid index (False: every experience)
+        self.spatial_index = self._index is not None
 
     # --- accessors ---------------------------------------------------------------------
     @property

@@ -296,6 +296,11 @@ class OdometryAhead:
         self._stop = True
         self._thread.join()
 
+    @property
+    def alive(self) -> bool:
+        """Whether the odometry thread is still running (False after :meth:`close`)."""
+        return self._thread.is_alive()
+
 
 class OdometryStream:
     """:func:`compute_odometry` one frame at a time, for a flight whose frames are read once

@@ -600,6 +600,12 @@ class PoseCellNetwork:
         far = np.sqrt((d * d).sum(axis=1)) > self.params.split_radius_cells
         return bool(counts[tuple(idx.T)][far].sum() > 0.25 * counts.sum())
 
+    def shift_decoded(self, offset_cells) -> None:
+        """Move the decoded poses of the last ``decode_steps`` steps by ``offset_cells`` (3,),
+        wrapped on the torus: what a slip of the packet does to the decode (an ablation tool)."""
+        off = np.asarray(offset_cells, dtype=np.float64)
+        self._recent[:] = (self._recent + off[None, :]) % self._n_f[None, :]
+
     def pose_cells(self) -> NDArray[np.float64]:
         """The network's pose (cells, in [0, n)): the circular mean of the decoded poses of
         the last ``decode_steps`` steps (each the step's population vector plus the

@@ -89,10 +89,6 @@ def simulation_config_from_mapping(data: Mapping[str, Any], source: str = "",
         raise ParameterError(f"{where}{exc}") from None
 
 
-#: the name :mod:`slam.datasets` re-exports (kept for it; new code says
-#: :func:`simulation_config_from_mapping`)
-config_from_mapping = simulation_config_from_mapping
-
 
 def load_config(path: str | os.PathLike) -> SimulationConfig:
     """The simulated flight of a config file (any shape :func:`slam.config_file.read_config`

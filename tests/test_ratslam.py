@@ -456,13 +456,13 @@ def test_odometry_ahead_is_the_track_row_by_row(short_flight, monkeypatch):
     early = OdometryAhead(ds, params, SIM.down_camera)
     early.row(3)
     early.close()    # as run_ratslam's loop does when a frame raises
-    assert not early._thread.is_alive()
+    assert not early.alive
 
 
 @pytest.mark.parametrize("flight", ["short", "home"])
 def test_indexed_map_gives_the_run_of_the_plain_search(flight, short_flight, triangle_runs, monkeypatch):
     """The experience map's grid index (slam.experience_map._GridIndex) against the distance
-    to every experience, and the down views' pruned comparison (LocalView._match_down)
+    to every experience, and the down views' pruned comparison (LocalView.match_down)
     against every template, on the 6 s flight and on the triangle that comes home and closes
     a loop: the same closures, experiences and estimate, bit for bit; the per-frame work is
     in the metrics (the search measures fewer experiences than the map holds, the view
@@ -481,7 +481,7 @@ def test_indexed_map_gives_the_run_of_the_plain_search(flight, short_flight, tri
     monkeypatch.setattr(loop, "ExperienceMap", functools.partial(ExperienceMap, spatial_index=False))
     monkeypatch.setattr(loop, "LocalView", functools.partial(LocalView, prune=False))
     plain = run_ratslam(ds)
-    assert plain.experience_map._index is None and indexed.experience_map._index is not None
+    assert not plain.experience_map.spatial_index and indexed.experience_map.spatial_index
     assert np.array_equal(indexed.estimate_xyz_m, plain.estimate_xyz_m)
     assert np.array_equal(indexed.estimate_yaw_rad, plain.estimate_yaw_rad)
     for name in ("loop_closures", "experiences", "view_templates", "views_injected", "heading_corrections"):
@@ -849,7 +849,7 @@ def _z_after_a_slip(ds, params: RatSlamParams, slip_frame: int):
             _restart_packet(net, (0.0, 0.0, 1.0))
             # and the decode of the last steps with it, as in a slip (the injection gate
             # of this frame reads the decoded pose)
-            net._recent[:, 2] = (net._recent[:, 2] + 1.0) % net.params.shape[2]
+            net.shift_decoded((0.0, 0.0, 1.0))
         out = orig(self, frame, timing)
         rows.append(self.net_xyz.pose_cells()[2])
         return out
