@@ -44,7 +44,7 @@ import numpy as np
 from hwsim.support import atomic_write_text
 from hwsim.kernels import (crossbar_mark_tiles, crossbar_read_columns, exact_batch, exact_batch_plain,
                            incremental_cells)
-from slam._pose_cells_numba import read_box
+from slam.pose_cells import read_box
 from slam.odometry import warp_bilinear_nearest, warp_reference
 from slam.pose_cells import PoseCellNetwork
 from slam.ratslam import RatSlamConfig

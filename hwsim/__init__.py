@@ -24,8 +24,10 @@ implementation behind these names; other packages import from ``hwsim``, ``hwsim
 or the modules above, not from them.
 """
 
-from .crossbar import Crossbar, CrossbarConfig, gaussian_kernel_3d, wraparound_weight_matrix
-from .energy import Profile, RunCounters, counters_from_dict, energy_report, load_profile, network_counters, save_counters
+from .crossbar import (Crossbar, CrossbarConfig, gaussian_kernel_3d, wraparound_weight_matrix,
+                       wraparound_weight_matrix_reference)
+from .energy import (NetworkCounters, Profile, RunCounters, counters_from_dict, energy_report, load_counters,
+                     load_profile, network_counters, save_counters)
 from .errors import MemslamError, ParameterError, SpiceError, StimulusError
 from .neuron import MLIFPopulation, NeuronTrace, StepEnergy, simulate_neuron
 from .params import MemristorParams, NeuronParams, load_params, save_params
@@ -43,10 +45,13 @@ __all__ = [
     "CrossbarConfig",
     "gaussian_kernel_3d",
     "wraparound_weight_matrix",
+    "wraparound_weight_matrix_reference",
     "energy_report",
     "load_profile",
     "Profile",
     "RunCounters",
+    "NetworkCounters",
+    "load_counters",
     "counters_from_dict",
     "network_counters",
     "save_counters",

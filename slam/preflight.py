@@ -6,7 +6,7 @@ disk and time of the request from its sizes and refuses it with the estimate whe
 beyond the machine or a ``--max-*`` limit. It returns what it loaded, so that the work
 reads nothing twice. Errors are one line and name the input.
 
-The estimates use rates measured on the project's 2-core machine (README, "Speed"):
+The estimates use rates measured on the project's 2-core machine (docs/measurements.md):
 rendering about 1e7 pixels/s, the pose cells about 1.5 ns per recurrent weight and frame,
 and about 110 bytes of memory per recurrent weight (``slam run`` T1: 1.1 GB).
 """

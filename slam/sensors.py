@@ -14,8 +14,8 @@ numbers compare with the paper's (it flew Hector in Gazebo).
 The parameters default to ``quadrotor_sensors.gazebo.xacro`` (hector_quadrotor_gazebo):
 IMU at 100 Hz, accelerometer noise 0.35, 0.35, 0.3 m/s^2 and drift 0.5 m/s^2, gyroscope
 noise 0.05, 0.05, 0.015 rad/s and drift 0.1 rad/s; GPS at 4 Hz, drift 5 m, noise 0.01 m,
-velocity drift 0, velocity noise 0.05 m/s. Do not change a default without a note in the
-README.
+velocity drift 0, velocity noise 0.05 m/s. Do not change a default without a note in
+docs/design.md#odometry.
 
 The body is level (4-DoF, see :mod:`slam.trajectories`): the gyroscope measures
 (0, 0, yaw rate) plus error and the accelerometer the specific force R^T (a - g), i.e.

@@ -230,7 +230,7 @@ def test_reports_are_json_without_infinity(work, capsys):
 
 def test_json_writers_refuse_non_finite_numbers(tmp_path):
     from hwsim import RunCounters, save_counters
-    from hwsim.energy import NetworkCounters
+    from hwsim import NetworkCounters
     from hwsim.support import MemslamError, ParameterError, dumps_json
 
     assert dumps_json({"a": [1.0, math.nan]}, nan_as_null=True) == '{"a": [1.0, null]}'
@@ -567,7 +567,7 @@ def test_loop_counts_must_be_sane_integers(table, key, value):
 
 def test_run_metrics_are_valid_json(tmp_path):
     from hwsim import RunCounters
-    from hwsim.energy import NetworkCounters
+    from hwsim import NetworkCounters
     from slam.run_metrics import RunResult
     from slam.run_writer import write_run
 

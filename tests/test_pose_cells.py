@@ -500,7 +500,7 @@ def test_network_built_from_offsets_equals_the_reference_construction(shape, cro
     cancelling pair (no dense kernel, in both), 4096 levels keep all 343, a varied crossbar
     has none."""
     from hwsim import Crossbar
-    from hwsim.crossbar import wraparound_weight_matrix_reference   # the COO reference, not in hwsim's API
+    from hwsim import wraparound_weight_matrix_reference   # the plain COO reference of the fast construction
     from slam.pose_cells import recurrent_kernel
 
     p = PoseCellParams(shape=shape)

@@ -167,7 +167,7 @@ def test_memristor_sine_pinched_loop_area_falls_with_frequency():
     assert all(a > b for a, b in zip(areas_spice, areas_spice[1:]))
     assert all(a > b for a, b in zip(areas_beh, areas_beh[1:]))
     assert np.all(np.abs(np.array(areas_spice) - areas_beh) <= area_tol)
-    # the model and SPICE agree to 2 % (the README's figure): a guard on the bound above
+    # the model and SPICE agree to 2 %: a guard on the bound above
     assert np.allclose(areas_spice, areas_beh, rtol=2e-2)
 
 

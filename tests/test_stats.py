@@ -383,7 +383,7 @@ def test_sweep_marks_where_the_slam_breaks(tmp_path):
 
 def test_sweep_energy_comes_from_the_counters(tmp_path):
     from hwsim import RunCounters, energy_report, load_profile
-    from hwsim.energy import NetworkCounters
+    from hwsim import NetworkCounters
 
     def run_with_counters(params):
         n = 1000 * (1 + params["seed"])
