@@ -397,9 +397,10 @@ def _equivalence(n, duration_s, seed, columns_per_deck=None):
 
 # The full 100 ms for every size, at the tile's own ngspice settings (hwsim.tile.tile_options).
 # ngspice's wall time per simulated second is measured by benchmarks/bench_tile_spice.py.
-# The 8x8 and 16x16 tiles run as the one deck `hwsim netlist` writes; the 32x32 tile as one
-# deck per column (exact: rows are ideal sources, columns at virtual ground), which ngspice
-# solves ~30x faster, since a neuron reset then steps only its own column's 64 devices.
+# The 8x8 tile runs as the one deck `hwsim netlist` writes, and the partition is held to it
+# (test_tile_by_columns_is_the_tile_in_one_deck); the 16x16 and 32x32 tiles run as one deck
+# per column (exact: rows are ideal sources, columns at virtual ground), which ngspice solves
+# 10-30x faster, since a neuron reset then steps only its own column's devices.
 
 @pytest.mark.spice
 def test_spice_vs_behavioural_tile_8x8():
@@ -408,7 +409,7 @@ def test_spice_vs_behavioural_tile_8x8():
 
 @pytest.mark.spice
 def test_spice_vs_behavioural_tile_16x16():
-    _equivalence(16, 0.1, seed=16)
+    _equivalence(16, 0.1, seed=16, columns_per_deck=1)
 
 
 @pytest.mark.spice
