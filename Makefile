@@ -31,10 +31,13 @@ system:
 	  $(SUDO) apt-get update && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y --no-install-recommends $$missing; \
 	fi
 
+# the packages are installed by uv (pinned, itself installed by the venv's pip): the same
+# pins as pip would take, in about 7 s instead of 45 s on this 2-core machine
+UV_VERSION := 0.13.15
 $(STAMP): pyproject.toml | system
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m pip install --quiet --disable-pip-version-check uv==$(UV_VERSION)
+	$(VENV)/bin/uv pip install --quiet --python $(PY) -e '.[test]'
 	touch $(STAMP)
 
 venv: system $(STAMP)
