@@ -16,11 +16,11 @@ dataset folder's ``dataset.toml`` (its ``[config]``: the flight it recorded).
 
 from __future__ import annotations
 
-import json
-import math
 import os
 from dataclasses import asdict, dataclass, field
 from typing import Any, Mapping
+
+import tomli_w
 
 from hwsim.support import MemslamError, ParameterError, load_toml_table
 
@@ -103,38 +103,8 @@ def config_tables(config: RatSlamConfig, simulation: SimulationConfig | None = N
     return out
 
 
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if math.isnan(value):
-            return "nan"
-        return repr(value) if math.isfinite(value) else ("inf" if value > 0 else "-inf")
-    if isinstance(value, str):
-        return json.dumps(value)   # a TOML basic string: JSON's escapes are TOML's
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"config_text: cannot write {value!r} as TOML")
-
-
-def _toml_tables(tables: Mapping[str, Any], prefix: str = "") -> list[str]:
-    lines: list[str] = []
-    scalars = [(k, v) for k, v in tables.items() if not isinstance(v, Mapping)]
-    if scalars and prefix:
-        lines.append(f"[{prefix}]")
-    lines += [f"{k} = {_toml_value(v)}" for k, v in scalars]
-    for name, table in tables.items():
-        if isinstance(table, Mapping):
-            if lines:
-                lines.append("")
-            lines += _toml_tables(table, f"{prefix}.{name}" if prefix else name)
-    return lines
-
-
 def config_text(tables: Mapping[str, Any], comment: str = "") -> str:
     """``tables`` (e.g. :func:`config_tables`) as a TOML document that :func:`read_config`
     reads back to the same values, each float to the last digit; ``comment`` lines first."""
-    head = [f"# {line}".rstrip() for line in comment.splitlines()]
-    return "\n".join(head + ([""] if head else []) + _toml_tables(tables)) + "\n"
+    head = "".join(f"# {line}".rstrip() + "\n" for line in comment.splitlines())
+    return head + ("\n" if head else "") + tomli_w.dumps(tables)
