@@ -279,7 +279,9 @@ class TileCounters:
 
     Per-tile arrays are indexed like :attr:`Crossbar.tiles`; ``output_spikes`` is per
     column band (the neurons sit at the foot of each tile column, after the partial
-    column currents of the band's tiles are summed).
+    column currents of the band's tiles are summed). These are row reads, not spikes: a
+    neuron that fired in a step is one row read at the next step, however often it fired
+    (docs/design.md#energy-ledger).
     """
 
     tile_rows: int
@@ -292,7 +294,7 @@ class TileCounters:
     column_integrations: NDArray[np.int64]   # columns integrated (all columns of a driven tile, per step)
     synaptic_events: NDArray[np.int64]       # programmed cells read (nonzero weights delivered)
     read_conductance_s: NDArray[np.float64]  # sum of G+ + G- over the cells read (S)
-    output_spikes: NDArray[np.int64]         # per column band
+    output_spikes: NDArray[np.int64]         # per column band: row reads (a neuron that fired, once per step)
 
     @property
     def n_tiles(self) -> int:

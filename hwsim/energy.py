@@ -9,8 +9,12 @@ them; :func:`energy_report` turns both into an energy breakdown:
     synaptic_reads  memristive: V_read^2 t_pulse sum(G+ + G-) over cells read;  digital: events x E_synop
     drivers         word-line segments driven x E_row
     sensing         column integrations x P_sense x t_pulse
-    routing         spike deliveries to tiles x (E_spike + mean hops x E_hop)
+    routing         row reads delivered to tiles (segments) x (E_spike + mean hops x E_hop)
     static          (tiles x P_tile + neurons x P_neuron) x duration
+
+Every event is a row read's: a crossbar reads a spiking row once per step, so the neurons'
+spikes (a cell may fire twice in a step) price nothing themselves; they divide the energy
+per spike, and 1 - row reads / spikes is the fraction the synapses do not see.
 
 The C ratio is the scaling rule of ``memristive-scaled.toml``: same devices, voltages and
 currents, every time scaled with C, so every dynamic energy scales with C.
@@ -50,11 +54,14 @@ __all__ = [
     "load_counters",
     "counters_from_dict",
     "energy_report",
+    "spike_line",
 ]
 
 COMPONENTS = ("neurons", "synaptic_reads", "drivers", "sensing", "routing", "h_bridges", "static")
 COUNTERS_FORMAT = "memslam-counters"
-COUNTERS_VERSION = 1
+COUNTERS_VERSION = 2
+#: version 1 (before the neurons' spikes were counted) is read too: its ``spikes`` are unknown (None)
+_READ_VERSIONS = (1, 2)
 
 
 # ---------------------------------------------------------------------------------------
@@ -180,6 +187,8 @@ _INT_COUNTS = ("n_tiles", "tile_rows", "tile_cols", "steps", "n_neurons", "row_a
                "cell_reads", "column_integrations", "synaptic_events", "output_spikes", "polarity_toggles")
 _FLOAT_COUNTS = ("read_conductance_s", "neuron_c_f", "neuron_source_j", "neuron_memristor_j",
                  "neuron_reset_j")
+#: what a version-2 counters file must hold per network (``spikes`` may be null: not counted)
+_REQUIRED_COUNTS = _INT_COUNTS + ("spikes",) + _FLOAT_COUNTS
 
 
 _MAX_COUNT = 2**63 - 1   # what a hardware counter of 64 bits holds
@@ -194,7 +203,14 @@ def _short(v: Any) -> str:
 
 @dataclass(frozen=True)
 class NetworkCounters:
-    """Totals of one network (one crossbar and its neuron population) over a run."""
+    """Totals of one network (one crossbar and its neuron population) over a run
+    (docs/design.md#energy-ledger).
+
+    ``spikes`` are the neurons' spikes, every firing (a cell may fire twice in a step); None:
+    not counted (no population, a version-1 file). ``output_spikes`` are the row reads: per
+    step one per neuron that fired, however often, the rows the synapses read at the next
+    step. ``row_activations`` are the word-line segments those reads drive (one per tile).
+    """
 
     n_tiles: int = 0
     tile_rows: int = 64
@@ -207,6 +223,7 @@ class NetworkCounters:
     synaptic_events: int = 0
     output_spikes: int = 0
     polarity_toggles: int = 0
+    spikes: int | None = None
     read_conductance_s: float = 0.0
     neuron_c_f: float = 0.0
     neuron_source_j: float = 0.0
@@ -215,7 +232,7 @@ class NetworkCounters:
     per_tile: Mapping[str, Any] | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
-        for name in _INT_COUNTS:
+        for name in _INT_COUNTS + ("spikes",) * (self.spikes is not None):
             v = getattr(self, name)
             if isinstance(v, float) and v.is_integer():
                 v = int(v)
@@ -250,6 +267,19 @@ class RunCounters:
     def total(self, name: str) -> float:
         return sum(getattr(n, name) for n in self.networks.values())
 
+    def spikes(self) -> int | None:
+        """The neurons' spikes of every network; None when a network did not count them."""
+        counts = [n.spikes for n in self.networks.values()]
+        return None if None in counts else int(sum(counts))
+
+    def row_reads(self) -> int:
+        """The crossbars' row reads (``output_spikes``): a spiking row once per step."""
+        return int(self.total("output_spikes"))
+
+    def spike_line(self) -> str:
+        """The spikes against the row reads in words (:func:`spike_line`)."""
+        return spike_line(self.spikes(), self.row_reads())
+
     def to_dict(self) -> dict[str, Any]:
         nets = {}
         for key, n in self.networks.items():
@@ -273,7 +303,7 @@ def network_counters(crossbar, population=None, per_tile: bool = False) -> Netwo
         e = population.energy_total
         kw.update(neuron_c_f=population.neuron.c_f, neuron_source_j=e.source_j,
                   neuron_memristor_j=e.memristor_j, neuron_reset_j=e.reset_j,
-                  polarity_toggles=int(getattr(population, "toggles", 0)))
+                  polarity_toggles=int(getattr(population, "toggles", 0)), spikes=int(population.spike_total))
     if per_tile:
         d = c.to_dict()
         kw["per_tile"] = dict(d["per_tile"], output_spikes_per_column_band=d["output_spikes_per_column_band"])
@@ -286,9 +316,10 @@ def counters_from_dict(data: Any, source: str = "counters") -> RunCounters:
         raise ParameterError(f"{source}: expected a JSON object at the top level")
     if data.get("format") != COUNTERS_FORMAT:
         raise ParameterError(f"{source}: not a memslam counters file (\"format\" must be {COUNTERS_FORMAT!r})")
-    if data.get("version") != COUNTERS_VERSION:
-        raise ParameterError(f"{source}: unsupported counters version {data.get('version')!r} "
-                             f"(this memslam reads version {COUNTERS_VERSION})")
+    version = data.get("version")
+    if version not in _READ_VERSIONS:
+        raise ParameterError(f"{source}: unsupported counters version {version!r} "
+                             f"(this memslam reads versions {', '.join(map(str, _READ_VERSIONS))})")
     for key in ("duration_s", "networks"):
         if key not in data:
             raise ParameterError(f"{source}: missing key {key!r}")
@@ -299,9 +330,12 @@ def counters_from_dict(data: Any, source: str = "counters") -> RunCounters:
     for name, d in data["networks"].items():
         if not isinstance(d, dict):
             raise ParameterError(f"{source}: network {name!r}: expected an object of counters")
-        unknown = sorted(set(d) - known)
+        unknown = sorted((set(d) - known) | (set(d) & {"spikes"} if version == 1 else set()))
         if unknown:
             raise ParameterError(f"{source}: network {name!r}: unknown counter {unknown[0]!r}")
+        missing = [k for k in _REQUIRED_COUNTS if k not in d] if version >= 2 else []
+        if missing:  # a count left out is not a count of zero
+            raise ParameterError(f"{source}: network {name!r}: missing counter {missing[0]!r}")
         try:
             nets[str(name)] = NetworkCounters(**d)
         except ParameterError as exc:
@@ -339,19 +373,30 @@ def _no_constant(name: str):
     raise ValueError(f"{name} is not a JSON number (JSON has no NaN or Infinity)")
 
 
+def spike_line(spikes: int | None, row_reads: int) -> str:
+    """``N spikes, R row reads (U % of the spikes unseen by the synapses)``: the neurons'
+    spikes against the crossbar's reads, a spiking row once per step (docs/design.md#energy-ledger)."""
+    if spikes is None:
+        return f"spikes not counted (a counters file of version 1), {row_reads} row reads"
+    unseen = f"{1.0 - row_reads / spikes:.1%}" if spikes else "n/a"
+    return f"{spikes} spikes, {row_reads} row reads ({unseen} of the spikes unseen by the synapses)"
+
+
 # ---------------------------------------------------------------------------------------
 # The ledger
 # ---------------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
 class EnergyReport:
-    """Energy breakdown of one run under one profile (J, W)."""
+    """Energy breakdown of one run under one profile (J, W). ``spikes`` are the neurons'
+    (None: not counted), ``row_reads`` the crossbars' (a spiking row once per step)."""
 
     profile: str
     duration_s: float
     components_j: Mapping[str, float]
-    spikes: int
+    spikes: int | None
     synaptic_events: int
+    row_reads: int = 0
 
     @property
     def total_energy_j(self) -> float:
@@ -368,7 +413,14 @@ class EnergyReport:
 
     @property
     def energy_per_spike_j(self) -> float:
+        """The total per neuron spike (NaN without counted spikes)."""
         return self.total_energy_j / self.spikes if self.spikes else math.nan
+
+    @property
+    def spikes_unseen_fraction(self) -> float:
+        """1 - row reads / spikes: the spikes the synapses do not see, a cell's second spike
+        in a step (docs/design.md#energy-ledger); NaN without counted spikes."""
+        return 1.0 - self.row_reads / self.spikes if self.spikes else math.nan
 
     @property
     def energy_per_synaptic_event_j(self) -> float:
@@ -388,8 +440,9 @@ class EnergyReport:
             "energy_per_spike_j": nan_none(self.energy_per_spike_j),
             "energy_per_synaptic_event_j": nan_none(self.energy_per_synaptic_event_j),
             "synaptic_read_energy_per_event_j": nan_none(self.synaptic_read_energy_per_event_j),
-            "spikes": self.spikes, "synaptic_events": self.synaptic_events,
-            "breakdown_j": dict(self.components_j),
+            "spikes": self.spikes, "row_reads": self.row_reads,
+            "spikes_unseen_fraction": nan_none(self.spikes_unseen_fraction),
+            "synaptic_events": self.synaptic_events, "breakdown_j": dict(self.components_j),
         }
 
 
@@ -432,5 +485,5 @@ def energy_report(counters: RunCounters, profile: Profile) -> EnergyReport:
             raise ParameterError(f"profile {profile.name!r}: the {k} energy of these counters is not a finite "
                                  f"number ({v!r}): a counter or a price is out of any physical range")
     return EnergyReport(profile=profile.name, duration_s=counters.duration_s, components_j=comp,
-                        spikes=int(counters.total("output_spikes")),
-                        synaptic_events=int(counters.total("synaptic_events")))
+                        spikes=counters.spikes(), synaptic_events=int(counters.total("synaptic_events")),
+                        row_reads=counters.row_reads())

@@ -15,7 +15,7 @@ import os
 from pathlib import Path
 from typing import Sequence
 
-from .energy import COMPONENTS, EnergyReport, RunCounters, builtin_profiles, energy_report, load_profile
+from .energy import COMPONENTS, EnergyReport, RunCounters, builtin_profiles, energy_report, load_profile, spike_line
 from .errors import ParameterError
 from .io import atomic_path, dumps_json
 
@@ -78,9 +78,12 @@ def format_reports(reports: Sequence[EnergyReport], fmt: str = "table", counters
     names = [r.profile for r in reports]
     rows = report_rows(reports)
     duration = reports[0].duration_s
+    first = reports[0]
     if fmt == "json":
         doc = {"counters": counters_name, "duration_s": duration,
-               "spikes": reports[0].spikes, "synaptic_events": reports[0].synaptic_events,
+               "spikes": first.spikes, "row_reads": first.row_reads,
+               "spikes_unseen_fraction": None if math.isnan(first.spikes_unseen_fraction) else first.spikes_unseen_fraction,
+               "synaptic_events": first.synaptic_events,
                "profiles": {r.profile: r.to_dict() for r in reports},
                "anchors_j_per_synaptic_event": {name: v for name, v in ANCHORS}}
         return dumps_json(doc, "report", indent=1) + "\n"
@@ -89,12 +92,15 @@ def format_reports(reports: Sequence[EnergyReport], fmt: str = "table", counters
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(["quantity", "unit", *names])
         w.writerow(["duration", "s", *[repr(r.duration_s) for r in reports]])
+        counts = (("spikes", "" if first.spikes is None else str(first.spikes)), ("row_reads", str(first.row_reads)))
+        for q, v in counts:
+            w.writerow([q, "1", *[v] * len(reports)])
         for q, unit, vals in rows:
             w.writerow([q, unit, *["" if math.isnan(v) else repr(float(v)) for v in vals]])
         return buf.getvalue()
     head = [f"counters: {counters_name}" if counters_name else "counters",
-            f"duration {_eng(duration, 's')}, {reports[0].spikes} spikes, "
-            f"{reports[0].synaptic_events} synaptic events"]
+            f"duration {_eng(duration, 's')}, {spike_line(first.spikes, first.row_reads)}, "
+            f"{first.synaptic_events} synaptic events"]
     if counters is not None:
         head[-1] += (f", {len(counters.networks)} network(s), "
                      f"{int(counters.total('n_tiles'))} tiles")

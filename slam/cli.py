@@ -148,7 +148,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     print(f"{m['trajectory']}: {m['frames']} frames, {m['flight_time_s']:.1f} s of flight in "
           f"{m['wall_time_s']:.1f} s ({m['real_time_factor']:.2f}x real time)")
     print(f"  RMSE {m['rmse_m']:.3f} m (odometry {m['odometry_rmse_m']:.3f} m), "
-          f"{m['experiences']} experiences, {m['loop_closures']} loop closures, {m['spikes']} spikes")
+          f"{m['experiences']} experiences, {m['loop_closures']} loop closures")
+    print(f"  {result.counters.spike_line()}")
     print(f"wrote {out}")
     return 0
 

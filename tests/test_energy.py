@@ -65,7 +65,7 @@ def test_scaled_profile_follows_its_scaling_rule():
 def _counters(**kw):
     base = dict(n_tiles=3, tile_rows=64, tile_cols=64, steps=10, n_neurons=100, row_activations=40,
                 cell_reads=2560, column_integrations=640, synaptic_events=700, output_spikes=40,
-                read_conductance_s=2.5, neuron_c_f=9e-7, neuron_source_j=1e-8, neuron_memristor_j=9e-9,
+                spikes=72, read_conductance_s=2.5, neuron_c_f=9e-7, neuron_source_j=1e-8, neuron_memristor_j=9e-9,
                 neuron_reset_j=5e-10)
     base.update(kw)
     return NetworkCounters(**base)
@@ -89,7 +89,10 @@ def test_ledger_components_by_hand():
     # six positive components summed (5 roundings); one quotient each (1 rounding)
     assert r.total_energy_j == pytest.approx(sum(c.values()), rel=2 * 5 * U)
     assert r.average_power_w == pytest.approx(r.total_energy_j / 0.5, rel=2 * U)
-    assert r.energy_per_spike_j == pytest.approx(r.total_energy_j / 40, rel=2 * U)
+    # per spike: the neurons' 72 spikes, not the 40 row reads; 32 of 72 unseen by the synapses
+    assert r.energy_per_spike_j == pytest.approx(r.total_energy_j / 72, rel=2 * U)
+    assert (r.spikes, r.row_reads) == (72, 40)
+    assert r.spikes_unseen_fraction == pytest.approx(32 / 72, rel=2 * U)
     assert r.energy_per_synaptic_event_j == pytest.approx(r.total_energy_j / 700, rel=2 * U)
     # two networks add up
     r2 = energy_report(RunCounters(duration_s=0.5, networks={"a": n, "b": n}), p)
@@ -126,6 +129,8 @@ def test_ledger_on_a_real_run_uses_the_models_own_terms():
     xb, pop, rows_read = _small_run()
     n = network_counters(xb, pop)
     assert n.output_spikes > 0 and n.steps == 40 and n.n_neurons == 512
+    assert n.spikes == pop.spike_total >= n.output_spikes  # spikes: the population's own count
+    assert network_counters(xb).spikes is None              # no population: not counted
     run = RunCounters(duration_s=pop.t_s, networks={"position": n})
     paper = energy_report(run, load_profile("memristive-paper"))
     scaled = energy_report(run, load_profile("memristive-scaled"))
@@ -229,3 +234,58 @@ def test_report_without_events_has_no_per_event_figures():
     assert math.isnan(r.energy_per_spike_j)
     assert r.to_dict()["energy_per_synaptic_event_j"] is None
     assert r.total_energy_j == pytest.approx(52e-12, rel=LEDGER_REL)
+
+
+def test_a_cell_firing_twice_in_a_step_is_two_spikes_and_one_row_read():
+    grid = (4, 4, 4)
+    xb = Crossbar.from_weights(wraparound_weight_matrix(grid, gaussian_kernel_3d(1.0, 1)),
+                               CrossbarConfig(tile_rows=32, tile_cols=32))
+    pop = MLIFPopulation(grid, backend="numpy")
+    rows = 0
+    for _ in range(20):
+        spikes = pop.step(np.full(grid, 3e-5)).ravel()   # 30 uA: some steps fire a cell twice
+        xb.count_output_spikes(spikes)
+        rows += int(np.count_nonzero(spikes))
+    n = network_counters(xb, pop)
+    assert n.output_spikes == rows and n.spikes == pop.spike_total > rows
+    r = energy_report(RunCounters(duration_s=pop.t_s, networks={"a": n}), load_profile("digital-loihi"))
+    assert r.spikes_unseen_fraction == pytest.approx(1 - rows / pop.spike_total, rel=2 * U)
+    assert r.energy_per_spike_j == pytest.approx(r.total_energy_j / pop.spike_total, rel=2 * U)
+
+
+def _as_version_1(doc):
+    """A counters document as memslam wrote it before the neurons' spikes were counted."""
+    old = json.loads(json.dumps(doc))
+    old["version"] = 1
+    for d in old["networks"].values():
+        del d["spikes"]
+    return old
+
+
+def test_energy_is_unchanged_against_the_previous_naming():
+    xb, pop, _ = _small_run()
+    doc = RunCounters(duration_s=pop.t_s, networks={"position": network_counters(xb, pop), "heading": _counters()}).to_dict()
+    assert doc["version"] == 2
+    new, old = counters_from_dict(doc), counters_from_dict(_as_version_1(doc))
+    assert old.spikes() is None and new.spikes() == pop.spike_total + 72
+    for name in builtin_profiles():
+        a, b = energy_report(old, load_profile(name)), energy_report(new, load_profile(name))
+        assert dict(a.components_j) == dict(b.components_j)      # the same events, the same prices
+        assert a.total_energy_j == b.total_energy_j
+        assert a.row_reads == b.row_reads == new.row_reads()    # version 1's "spikes" were these
+        assert math.isnan(a.energy_per_spike_j) and a.to_dict()["spikes_unseen_fraction"] is None
+        assert b.energy_per_spike_j == b.total_energy_j / new.spikes()
+
+
+def test_version_2_counters_missing_a_count_are_refused():
+    doc = RunCounters(duration_s=1.0, networks={"a": _counters()}).to_dict()
+    for key in doc["networks"]["a"]:
+        bad = json.loads(json.dumps(doc))
+        del bad["networks"]["a"][key]
+        with pytest.raises(ParameterError, match=f"missing counter {key!r}") as exc:
+            counters_from_dict(bad, "f.json")
+        assert "\n" not in str(exc.value) and str(exc.value).startswith("f.json: network 'a'")
+    doc["networks"]["a"]["spikes"] = None   # explicitly not counted: read, priced, no per-spike figure
+    assert counters_from_dict(doc).spikes() is None
+    with pytest.raises(ParameterError, match="unknown counter 'spikes'"):   # version 1 had none
+        counters_from_dict(dict(doc, version=1))

@@ -69,7 +69,8 @@ def test_json_has_per_profile_totals_power_duration_and_breakdown(capsys, counte
     doc = json.loads(out)
     assert list(doc["profiles"]) == list(PROFILES)
     counters = load_counters(counters_file)
-    assert doc["spikes"] > 0
+    assert doc["spikes"] == counters.spikes() > 0 and doc["row_reads"] == counters.row_reads() > 0
+    assert doc["spikes_unseen_fraction"] == 1 - doc["row_reads"] / doc["spikes"]
     for name in PROFILES:
         d = doc["profiles"][name]
         ref = energy_report(counters, load_profile(name))
@@ -79,6 +80,7 @@ def test_json_has_per_profile_totals_power_duration_and_breakdown(capsys, counte
         assert set(d["breakdown_j"]) == set(COMPONENTS)
         assert sum(d["breakdown_j"].values()) == pytest.approx(d["total_energy_j"], rel=LEDGER_REL)
         assert d["energy_per_spike_j"] == pytest.approx(ref.total_energy_j / doc["spikes"], rel=LEDGER_REL)
+        assert (d["spikes"], d["row_reads"]) == (doc["spikes"], doc["row_reads"])
     # the profiles disagree: the report is not the same numbers under three names
     totals = [doc["profiles"][n]["total_energy_j"] for n in PROFILES]
     assert len(set(totals)) == 3
@@ -97,6 +99,7 @@ def test_csv_is_side_by_side_and_matches_json(capsys, counters_file):
         assert float(by_q["average_power"][2 + k]) == doc["profiles"][name]["average_power_w"]
         for c in COMPONENTS:
             assert float(by_q[c][2 + k]) == doc["profiles"][name]["breakdown_j"][c]
+        assert (int(by_q["spikes"][2 + k]), int(by_q["row_reads"][2 + k])) == (doc["spikes"], doc["row_reads"])
 
 
 def test_table_and_markdown(capsys, counters_file):
@@ -176,3 +179,47 @@ def test_bad_plot_target_leaves_no_output(capsys, counters_file, tmp_path):
     assert_one_line_error(*run(capsys, *_args(counters_file, "--plot", str(tmp_path / "no" / "x.png"))),
                           "does not exist")
     assert not (tmp_path / "x.jpg").exists()
+
+
+def test_a_version_1_counters_file_is_priced_and_says_its_spikes_were_not_counted(capsys, counters_file, tmp_path):
+    doc = json.loads(counters_file.read_text())
+    doc["version"] = 1
+    for d in doc["networks"].values():
+        del d["spikes"]
+    old = tmp_path / "old.json"
+    old.write_text(json.dumps(doc))
+    code, out, err = run(capsys, *_args(old))
+    assert code == 0, err
+    assert "spikes not counted (a counters file of version 1)" in out
+    new, old_doc = (json.loads(run(capsys, *_args(f, "--format", "json"))[1]) for f in (counters_file, old))
+    assert old_doc["spikes"] is None and old_doc["row_reads"] == new["row_reads"]
+    for name in PROFILES:   # the same events, the same prices: the energy does not move
+        assert old_doc["profiles"][name]["breakdown_j"] == new["profiles"][name]["breakdown_j"]
+        assert old_doc["profiles"][name]["energy_per_spike_j"] is None
+
+
+def test_slam_run_and_hwsim_report_give_one_spike_count(capsys, tmp_path):
+    """The acceptance of `make demo` on a 2 s flight: `slam run` prints and records the
+    spikes that `hwsim report` prices, with the same row reads beside them."""
+    from slam.cli import main as slam
+
+    flight = tmp_path / "rec.tum"
+    flight.write_text("\n".join(f"{0.1 * k!r} {0.3 * k!r} 0.0 2.0 0 0 0 1" for k in range(21)) + "\n")
+    out = tmp_path / "run"
+    assert slam(["run", "-t", str(flight), "--seed", "0", "--out", str(out), "--no-progress", "--no-plot"]) == 0
+    printed = capsys.readouterr().out
+    metrics = json.loads((out / "metrics.json").read_text())
+    code, table, err = run(capsys, "report", "--counters", str(out / "counters.json"))
+    assert code == 0, err
+    doc = json.loads(run(capsys, "report", "--counters", str(out / "counters.json"), "--format", "json")[1])
+    assert doc["spikes"] == metrics["spikes"] > doc["row_reads"] > 0
+    line = next(ln.strip() for ln in printed.splitlines() if "row reads" in ln)
+    assert line.startswith(f"{metrics['spikes']} spikes, {doc['row_reads']} row reads (") and line in table
+    # metrics.json's spike accounting (slam.spike_metrics) says what the report says, per network too
+    from slam.spike_metrics import spike_accounting
+
+    acc = spike_accounting(load_counters(out / "counters.json"))
+    assert (acc["spikes"], acc["row_reads"], acc["spikes_unseen_fraction"]) == (
+        doc["spikes"], doc["row_reads"], doc["spikes_unseen_fraction"])
+    nets = acc["networks"].values()
+    assert sum(n["spikes"] for n in nets) == acc["spikes"] and all(0 < n["spikes_unseen_fraction"] < 1 for n in nets)
