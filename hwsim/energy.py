@@ -317,7 +317,7 @@ def counters_from_dict(data: Any, source: str = "counters") -> RunCounters:
     if data.get("format") != COUNTERS_FORMAT:
         raise ParameterError(f"{source}: not a memslam counters file (\"format\" must be {COUNTERS_FORMAT!r})")
     version = data.get("version")
-    if version not in _READ_VERSIONS:
+    if type(version) is not int or version not in _READ_VERSIONS:   # True == 1 in Python
         raise ParameterError(f"{source}: unsupported counters version {version!r} "
                              f"(this memslam reads versions {', '.join(map(str, _READ_VERSIONS))})")
     for key in ("duration_s", "networks"):

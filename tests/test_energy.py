@@ -178,6 +178,7 @@ def _doc(**over):
     ([], "JSON object"),
     (_doc(format="other"), "not a memslam counters file"),
     (_doc(version=7), "unsupported counters version"),
+    (_doc(version=True), "unsupported counters version"),
     ({k: v for k, v in _doc().items() if k != "duration_s"}, "missing key 'duration_s'"),
     (_doc(duration_s=0), "duration_s: must be > 0"),
     (_doc(networks={}), "no networks"),
