@@ -22,7 +22,8 @@ each configuration an OUT of its own.
 
 Writes OUT/evaluation.csv (a row per run), OUT/evaluation.md (the table: per flight and
 source, SLAM and odometry RMSE as mean and worst over the seeds, closures, false
-closures, experiences, the paper's RMSE for T1-T6) and OUT/evaluation.json.
+closures, closure precision and recall as means over the seeds that have them
+(docs/design.md#pose-cell-metrics), experiences, the paper's RMSE for T1-T6) and OUT/evaluation.json.
 """
 
 from __future__ import annotations
@@ -49,7 +50,8 @@ SILENCED = {"pose_cells_xyz": {"exc_current_a": 1e-15, "bias_a": 0.0},
 KEEP = ("rmse_m", "odometry_rmse_m", "loop_closures", "false_closures", "closure_true_distance_max_m",
         "experiences", "view_templates", "views_injected", "heading_corrections", "split_frames",
         "silent_steps", "spikes", "frames", "flight_time_s", "wall_time_s", "real_time_factor",
-        "experiences_at_minute")
+        "experiences_at_minute", "closure_precision", "closure_recall", "packet_error_median_cells",
+        "packet_error_p95_cells", "packet_heading_error_p95_cells", "hover_drift_cells_per_min")
 
 
 def growth_after_minute_5(counts: list[int] | None) -> float:
@@ -60,6 +62,13 @@ def growth_after_minute_5(counts: list[int] | None) -> float:
         return math.nan
     c = np.asarray(counts, dtype=np.float64)
     return float(np.max((c[5:] - c[4:-1]) / c[4:-1]) * 100.0)
+
+
+def mean_text(runs: list[dict], key: str) -> str:
+    """The mean of a metric over the runs that have it (a run without a closure has no
+    precision; a run kept before the metric existed has none), as the table prints it; blank if none."""
+    vals = [r[key] for r in runs if isinstance(r.get(key), (int, float))]
+    return f"{np.mean(vals):.2f}" if vals else ""
 
 
 def run_key(flight: str, source: str, seed: int, silenced: bool = False) -> str:
@@ -115,9 +124,9 @@ def table(rows: list[dict], flights: list[str], sources: list[str]) -> str:
     """The markdown table: per flight and source, mean and worst over seeds."""
     out = io.StringIO()
     out.write("| flight | odometry source | seeds | RMSE SLAM mean / worst [m] | RMSE odometry mean / worst [m] "
-              "| SLAM < odometry | closures | false closures | experiences | map growth after minute 5, worst [%/min] "
-              "| paper [m] | silenced |\n")
-    out.write("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|\n")
+              "| SLAM < odometry | closures | false closures | closure precision | closure recall | experiences "
+              "| map growth after minute 5, worst [%/min] | paper [m] | silenced |\n")
+    out.write("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|\n")
     for flight in flights:
         for source in sources:
             runs = [r for r in rows if r["flight"] == flight and r["source"] == source and not r["silenced"]
@@ -138,7 +147,8 @@ def table(rows: list[dict], flights: list[str], sources: list[str]) -> str:
             out.write(f"| {flight} | {source} | {len(runs)} | {s.mean():.2f} / {s.max():.2f} | "
                       f"{o.mean():.2f} / {o.max():.2f} | {better}/{len(runs)} | "
                       f"{np.mean([r['loop_closures'] for r in runs]):.1f} | "
-                      f"{sum(r['false_closures'] for r in runs)} | "
+                      f"{sum(r['false_closures'] for r in runs)} | {mean_text(runs, 'closure_precision')} | "
+                      f"{mean_text(runs, 'closure_recall')} | "
                       f"{np.mean([r['experiences'] for r in runs]):.0f} | {growth_txt} | "
                       f"{'' if paper is None else f'{paper:.2f}'} | {sil_txt} |\n")
     return out.getvalue()

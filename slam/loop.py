@@ -101,6 +101,10 @@ class RatSlam:
         # the packets start in the middle of the x'y'(z') grids, heading cell 0 = launch yaw
         self.net_xyz.inject_packet(c_xyz, 2.0)
         self.net_yaw.inject_packet(c_yaw, 2.0)
+        #: P at launch (cells): where the packets were put, the true launch pose in cells
+        self.launch_cells = np.concatenate([c_xyz, c_yaw[2:3]])
+        #: per frame: the P the map matched (x', y', z', theta'; cells)
+        self.decoded_cells: list[NDArray[np.float64]] = []
         self.start_yaw_rad = float(start_yaw_rad)
         grid = list(cfg.pose_cells_xyz.shape) + [self.n_theta]
         self.em = ExperienceMap(grid, cfg.experience_map, start_xyz_m=start_xyz_m, start_yaw_rad=start_yaw_rad,
@@ -346,6 +350,7 @@ class RatSlam:
         if not np.all(np.isfinite(pc)):
             name = "pose_cells_xyz" if not np.all(np.isfinite(pc[:3])) else "pose_cells_yaw"
             raise NetworkSilent(f"{name}: the network decodes no pose at t = {self.t_s:.1f} s")
+        self.decoded_cells.append(pc)
         plausible = self.heading.plausible
         # per match its plausible heading offset, NaN where none (a new or front view: all NaN)
         offsets = [o if plausible(o) is not None else math.nan for o in map(float, view.match_offsets_rad)]

@@ -63,7 +63,7 @@ def run_ratslam(dataset, config: RatSlamConfig | None = None, progress: bool = F
         source.close()   # ends its threads if the loop stopped early
     odo_xyz, odo_yaw = integrate_track(source.track(), gt_xyz[0], float(gt_yaw[0]))
     metrics, counters, work = run_metrics(dataset.name, slam, cfg, t, gt_xyz, est_xyz, odo_xyz,
-                                          time.perf_counter() - t_wall)
+                                          time.perf_counter() - t_wall, gt_yaw)
     work["frame_wall_s"] = frame_wall
     drift = {k: np.asarray(v, dtype=np.float64) for k, v in slam.drift.items()}
     return RunResult(t, est_xyz, est_yaw, odo_xyz, odo_yaw, gt_xyz, gt_yaw, slam.em, counters, metrics,

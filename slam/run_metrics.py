@@ -4,7 +4,9 @@ eq. (32)'s RMSE (:func:`rmse_m`), the closures against the ground truth
 (:func:`closure_check`), the map's growth (:func:`experiences_at_minute`), the memristors'
 drift and the packets' rate (:class:`DriftLog`, :func:`network_drift`,
 :func:`packet_rate_minutes`; docs/design.md#memristor-drift), the RTL counters
-(:func:`rtl_counter_readings`) and the energy ledger's counts (:func:`run_counters`).
+(:func:`rtl_counter_readings`), the energy ledger's counts (:func:`run_counters`) and the
+metrics that see the pose cells (:mod:`slam.pose_cell_metrics`: closure precision and recall,
+the packet's tracking error and hover drift; docs/design.md#pose-cell-metrics).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from numpy.typing import NDArray
 from hwsim import RunCounters, network_counters
 
 from .experience_map import ExperienceMap
+from .pose_cell_metrics import pose_cell_metrics
 from .pose_cells import PoseCellNetwork
 
 __all__ = ["RunResult", "WORK_COUNTS", "DRIFT_QUANTILES", "FALSE_CLOSURE_M", "NETWORKS", "rmse_m", "DriftLog",
@@ -165,9 +168,11 @@ def run_counters(networks: Mapping[str, PoseCellNetwork], duration_s: float,
 
 
 def run_metrics(name: str, slam, config, t_s: NDArray, gt_xyz_m: NDArray, est_xyz_m: NDArray,
-                odo_xyz_m: NDArray, wall_s: float) -> tuple[dict[str, Any], RunCounters, dict[str, NDArray]]:
+                odo_xyz_m: NDArray, wall_s: float,
+                gt_yaw_rad: NDArray) -> tuple[dict[str, Any], RunCounters, dict[str, NDArray]]:
     """metrics.json's metrics, the counters and the per-frame work of a finished loop
-    (``slam``, a :class:`slam.loop.RatSlam`) over the flight ``name`` of frames at ``t_s``."""
+    (``slam``, a :class:`slam.loop.RatSlam`) over the flight ``name`` of frames at ``t_s``
+    with the true pose ``gt_xyz_m``, ``gt_yaw_rad``."""
     n = len(t_s)
     flight = float(t_s[-1] - t_s[0]) if n > 1 else 0.0
     nets = slam.networks
@@ -209,4 +214,8 @@ def run_metrics(name: str, slam, config, t_s: NDArray, gt_xyz_m: NDArray, est_xy
     metrics.update(closure_check(slam.closures, slam.experience_frame, gt_xyz_m))
     metrics["experiences_at_minute"] = experiences_at_minute(slam.experience_frame, t_s)
     metrics["packet_rate_minutes"] = packet_rate_minutes(slam.drift)
+    shape = (*config.pose_cells_xyz.shape, slam.n_theta)
+    metrics.update(pose_cell_metrics(t_s, gt_xyz_m, gt_yaw_rad, np.asarray(slam.decoded_cells), slam.launch_cells,
+                                     shape, config.ratslam.cell_size_m, slam.closures, slam.experience_frame,
+                                     config.experience_map.min_loop_length_m, slam.local_view.heading_invariant))
     return metrics, counters, work

@@ -3,7 +3,8 @@
 The paper left its robustness analysis pending; memslam can change the devices. A sweep
 flies one trajectory with ``seeds`` seeds at every value of one axis, through the same
 Dask path and the same resumable results store as ``slam stats`` (:mod:`slam.runs`,
-:mod:`slam.runstore`), and writes, per axis, ``sweep_<axis>.csv`` and ``sweep_<axis>.png``.
+:mod:`slam.runstore`), and writes, per axis, ``sweep_<axis>.csv`` (per value: RMSE, closures,
+energy and the medians of the pose-cell metrics, :data:`POSE_CELL_COLUMNS`) and ``sweep_<axis>.png``.
 
 Axes (the name given to ``--axis``):
 
@@ -49,9 +50,13 @@ from .runs import RunFunction, normalise_params, ratslam_config, run_many, simul
 from .runstore import RunStore, record_energy_j, run_id
 
 __all__ = ["Axis", "parse_axis", "parse_values", "sweep_params", "summarise", "find_breaks", "plot_sweep",
-           "SweepResult", "run_sweep", "DATASET_AXES"]
+           "SweepResult", "run_sweep", "DATASET_AXES", "POSE_CELL_COLUMNS"]
 
 DATASET_AXES = ("noise_scale", "flight_fraction")
+#: the pose-cell metrics a sweep's table gives as the median over a value's runs (``<key>_median``;
+#: NaN where no run has it, e.g. no closure or no hover; docs/design.md#pose-cell-metrics)
+POSE_CELL_COLUMNS = ("closure_precision", "closure_recall", "packet_error_median_cells", "packet_error_p95_cells",
+                     "packet_heading_error_p95_cells", "hover_drift_cells_per_min")
 _NO_DEFAULT = object()
 
 
@@ -211,6 +216,11 @@ def _json_value(v: Any) -> Any:
     return list(v) if isinstance(v, tuple) else v
 
 
+def _numbers(recs: list[dict], key: str) -> list[float]:
+    """The records' metric ``key`` where it is a number (not None, absent in a silent run)."""
+    return [r["metrics"][key] for r in recs if isinstance(r["metrics"].get(key), (int, float))]
+
+
 def summarise(axis: Axis, grid, nominal_runs, store: RunStore, profiles: Sequence[str] = ("memristive-paper",),
               break_factor: float = 2.0):
     """The per-value table of a sweep (a pandas DataFrame), with ``broken`` per value."""
@@ -229,12 +239,14 @@ def summarise(axis: Axis, grid, nominal_runs, store: RunStore, profiles: Sequenc
                "rmse_std_m": float(rmse.std(ddof=1)) if rmse.size > 1 and np.all(np.isfinite(rmse)) else math.nan,
                "rmse_min_m": float(rmse.min()) if rmse.size else math.nan,
                "rmse_max_m": float(rmse.max()) if rmse.size else math.nan}
-        for key in ("odometry_rmse_m",):
-            vals = [r["metrics"].get(key) for r in recs if isinstance(r["metrics"].get(key), (int, float))]
-            row[f"{key.removesuffix('_m')}_median_m"] = float(np.median(vals)) if vals else math.nan
+        vals = _numbers(recs, "odometry_rmse_m")
+        row["odometry_rmse_median_m"] = float(np.median(vals)) if vals else math.nan
         for key in ("loop_closures", "experiences"):
-            vals = [r["metrics"].get(key) for r in recs if isinstance(r["metrics"].get(key), (int, float))]
+            vals = _numbers(recs, key)
             row[f"{key}_mean"] = float(np.mean(vals)) if vals else math.nan
+        for key in POSE_CELL_COLUMNS:
+            vals = _numbers(recs, key)
+            row[f"{key}_median"] = float(np.median(vals)) if vals else math.nan
         for name, prof in profs.items():
             e = [record_energy_j(r, prof) for r in recs]
             e = [x for x in e if math.isfinite(x)]

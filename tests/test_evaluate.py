@@ -48,3 +48,21 @@ def test_a_bad_config_is_refused_in_one_line_before_any_run(tmp_path, text, name
     assert p.returncode != 0 and "Traceback" not in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1 and names in p.stderr
     assert not out.exists()
+
+
+def test_the_table_has_closure_precision_and_recall(evaluate):
+    """A column each for closure precision and recall: the mean over the seeds that have one
+    (a run without a closure has no precision; a run kept before the metric has neither)."""
+    base = {"flight": "laps", "source": "visual_inertial", "silenced": False, "rmse_m": 0.2, "odometry_rmse_m": 1.0,
+            "loop_closures": 3, "false_closures": 0, "experiences": 100, "experiences_at_minute": [1]}
+    rows = [dict(base, seed=0, closure_precision=1.0, closure_recall=0.25),
+            dict(base, seed=1, closure_precision=0.5, closure_recall=0.75),
+            dict(base, seed=2, closure_precision=None, closure_recall=0.5),
+            dict(base, seed=3)]                                    # kept before the metrics existed
+    head, rule, row = evaluate.table(rows, ["laps"], ["visual_inertial"]).splitlines()
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    names = [c.strip() for c in head.strip("|").split("|")]
+    assert len(names) == len(cells) == rule.count("|") - 1
+    assert cells[names.index("closure precision")] == "0.75" and cells[names.index("closure recall")] == "0.50"
+    assert set(evaluate.KEEP) >= {"closure_precision", "closure_recall", "packet_error_p95_cells"}
+    assert evaluate.mean_text([dict(base)], "closure_precision") == ""

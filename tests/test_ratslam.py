@@ -216,6 +216,38 @@ def test_look_alike_place_elsewhere_closes_no_loop(triangle_runs):
     assert m["loop_closures"] == 0 and m["false_closures"] == 0
 
 
+def test_the_pose_cell_metrics_of_a_run(short_run, triangle_runs):
+    """metrics.json's pose-cell metrics (docs/design.md#pose-cell-metrics): the short flight
+    revisits nothing and hovers nowhere (null, not NaN); its packet tracks the true pose in
+    cells to well under a cell (60 frames of a visual odometry within 0.2 m, at 1 m a cell).
+    The home triangle's closure is true (precision 1) and recalls some of its revisit
+    frames; the look-alike flight has no closure (no precision) and no revisit (no recall)."""
+    _, res, out = short_run
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["closure_precision"] is None and m["closure_recall"] is None
+    assert m["hover_drift_cells_per_min"] is None and m["pose_cell_metrics"]["hover"] is None
+    assert m["packet_error_p95_cells"] < 0.5 and m["packet_heading_error_p95_cells"] < 0.5
+    home = triangle_runs["home"][1].metrics
+    assert home["closure_precision"] == 1.0 and 0.0 < home["closure_recall"] <= 1.0
+    assert home["pose_cell_metrics"]["true_closures"] == home["loop_closures"]
+    alike = triangle_runs["look-alike"][1].metrics
+    assert alike["closure_precision"] is None and alike["closure_recall"] is None
+
+
+def test_a_run_gives_no_warning(short_dataset):
+    """No Python warning reaches the user (warnings as errors through a whole run, its
+    metrics included); the loop logs the P the map matched at every frame."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        slam = RatSlam(down_camera=SIM.down_camera)
+        res = run_ratslam(short_dataset)
+    assert res.metrics["frames"] == 61 and res.metrics["packet_error_median_cells"] is not None
+    assert slam.launch_cells.tolist() == [12.0, 12.0, 12.0, 0.0] and slam.decoded_cells == []
+    slam.close()
+
+
 def _restart_packet(net, offset_cells) -> None:
     """The packet restarted ``offset_cells`` from where it is, as the launch starts it (no
     charge left on the old packet's membranes)."""

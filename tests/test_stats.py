@@ -505,3 +505,29 @@ def test_a_silent_network_is_a_result_not_a_failure(tiny_flight, tmp_path):
     assert t.loc[4.0, "silent"] == 3 and t.loc[1.0, "silent"] == 0
     assert t.loc[4.0, "broken"] and not t.loc[1.0, "broken"] and w.breaks == [4.0]
     assert (tmp_path / "w" / "sweep_noise_scale.png").is_file()
+
+
+def test_sweep_and_stats_tables_have_the_pose_cell_metrics(tmp_path):
+    """The sweep's table gives each pose-cell metric's median over a value's runs, NaN where
+    no run has one (a run without closures has no precision: None in its metrics); the stats'
+    runs.parquet has them per run (docs/design.md#pose-cell-metrics)."""
+    from slam.sweep import POSE_CELL_COLUMNS
+
+    def run(params):
+        m = fake_metrics(params)
+        closes = params["noise_scale"] < 2
+        m.update({key: 0.1 * (1 + params["seed"]) for key in POSE_CELL_COLUMNS},
+                 closure_precision=1.0 - 0.25 * params["seed"] if closes else None, hover_drift_cells_per_min=None)
+        return {"metrics": m}
+
+    t = run_sweep("noise_scale", "1,2", 3, "T3", tmp_path / "w", workers=0, run=run, progress=False).table
+    t = t.set_index("value")
+    assert t.loc[1.0, "closure_precision_median"] == pytest.approx(0.75)       # seeds 0, 1, 2: 1, 0.75, 0.5
+    assert math.isnan(t.loc[2.0, "closure_precision_median"])
+    assert t.loc[2.0, "packet_error_p95_cells_median"] == pytest.approx(0.2)
+    assert t["hover_drift_cells_per_min_median"].isna().all()
+    csv = pd.read_csv(tmp_path / "w" / "sweep_noise_scale.csv")
+    assert {f"{key}_median" for key in POSE_CELL_COLUMNS} <= set(csv.columns)
+    run_stats("T3", 2, tmp_path / "s", workers=0, run=run, progress=False)
+    df = pd.read_parquet(tmp_path / "s" / "runs.parquet")
+    assert df["closure_precision"].tolist() == [1.0, 0.75] and df["closure_recall"].tolist() == [0.1, 0.2]
