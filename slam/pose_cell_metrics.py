@@ -12,7 +12,10 @@ error and its drift in a hover (docs/design.md#pose-cell-metrics).
   since (it still follows the old experiences that closure joined).
 - **Tracking error** (:func:`tracking_error_cells`): the decoded P against the true pose in
   cells (the launch cells plus the true displacement over ``cell_size_m``, the true turn over
-  the heading cell), wrapped on the torus.
+  the heading cell), wrapped on the torus. The packets integrate the odometry (turned by the
+  heading network's heading) and are pulled by familiar views, never moved by closures: the
+  error is the packets' own, not the estimate's, and a closure needs the packet back on the
+  cells of the first visit (its change between the visits), not on the truth.
 - **Hover drift** (:func:`hover_drift`): where the true ground speed stays under
   :data:`HOVER_MAX_SPEED_M_S` for :data:`HOVER_MIN_S` or longer, the change of the tracking
   error over the stretch, in cells per minute.
@@ -32,8 +35,8 @@ __all__ = ["REVISIT_DISTANCE_M", "REVISIT_FRONT_HEADING_DEG", "HOVER_MAX_SPEED_M
            "torus_offset_cells", "true_revisits", "closure_scores", "true_pose_cells", "tracking_error_cells",
            "hover_stretches", "hover_drift", "pose_cell_metrics"]
 
-#: a true revisit, and a true closure, is within this of the earlier true position (m): the
-#: bound a closure is false beyond (slam.run_metrics.FALSE_CLOSURE_M), half the 4 m ground period
+#: a true revisit, and a true closure, is within this of the earlier true position (m), half the
+#: 4 m ground period; a closure beyond it is false (slam.run_metrics.FALSE_CLOSURE_M)
 REVISIT_DISTANCE_M = 2.0
 #: and, with the front camera (hfov 90 deg), within this of the earlier true heading (degrees): a
 #: 30 deg turn keeps two thirds of the view; the down camera's views and the map's match are
@@ -51,6 +54,10 @@ def torus_offset_cells(a: NDArray, b: NDArray, n: Sequence[float]) -> NDArray[np
     return (np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64) + n / 2.0) % n - n / 2.0
 
 
+#: frames compared at once by :func:`true_revisits` (a block x the frames before it in memory)
+_BLOCK = 128
+
+
 def _path_m(xyz: NDArray) -> NDArray[np.float64]:
     return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xyz, axis=0), axis=1))])
 
@@ -64,12 +71,18 @@ def true_revisits(gt_xyz_m: NDArray, gt_yaw_rad: NDArray, min_loop_length_m: flo
     s = _path_m(xyz)
     back = np.searchsorted(s, s - float(min_loop_length_m), side="right")   # frames [0, back) are far enough back
     out = np.zeros(len(xyz), dtype=bool)
-    for k in np.flatnonzero(back > 0):
-        m = back[k]
-        near = np.sum((xyz[:m] - xyz[k]) ** 2, axis=1) <= distance_m * distance_m
+    for k0 in range(0, len(xyz), _BLOCK):   # a block of frames against the frames before them
+        ks = np.arange(k0, min(k0 + _BLOCK, len(xyz)))
+        m = int(back[ks].max())
+        if m == 0:
+            continue
+        d2 = np.zeros((ks.size, m))
+        for axis in range(3):
+            d2 += (xyz[None, :m, axis] - xyz[ks, None, axis]) ** 2
+        near = (d2 <= distance_m * distance_m) & (np.arange(m)[None, :] < back[ks, None])
         if math.isfinite(heading_rad):
-            near &= np.abs(wrap_angle_rad(yaw[:m] - yaw[k])) <= heading_rad
-        out[k] = bool(near.any())
+            near &= np.abs(wrap_angle_rad(yaw[None, :m] - yaw[ks, None])) <= heading_rad
+        out[ks] = near.any(axis=1)
     return out
 
 

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from hwsim import RunCounters, network_counters
 
 from .experience_map import ExperienceMap
-from .pose_cell_metrics import pose_cell_metrics
+from .pose_cell_metrics import REVISIT_DISTANCE_M, pose_cell_metrics
 from .pose_cells import PoseCellNetwork
 
 __all__ = ["RunResult", "WORK_COUNTS", "DRIFT_QUANTILES", "FALSE_CLOSURE_M", "NETWORKS", "rmse_m", "DriftLog",
@@ -34,8 +34,8 @@ __all__ = ["RunResult", "WORK_COUNTS", "DRIFT_QUANTILES", "FALSE_CLOSURE_M", "NE
 WORK_COUNTS = ("experiences_examined", "experiences_scored", "templates_scored")
 #: quantiles of M reported per network and frame (docs/design.md#memristor-drift)
 DRIFT_QUANTILES = (0.0, 0.01, 0.05, 0.5)
-#: a closure more than this from where its experience was made is false (m)
-FALSE_CLOSURE_M = 2.0
+#: a closure more than this from where its experience was made is false (m): the true revisit's bound
+FALSE_CLOSURE_M = REVISIT_DISTANCE_M
 #: the two pose-cell networks, by their table names
 NETWORKS = ("pose_cells_xyz", "pose_cells_yaw")
 
