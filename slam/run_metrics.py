@@ -23,6 +23,7 @@ from hwsim import RunCounters, network_counters
 from .experience_map import ExperienceMap
 from .pose_cell_metrics import REVISIT_DISTANCE_M, pose_cell_metrics
 from .pose_cells import PoseCellNetwork
+from .spike_metrics import spike_accounting
 
 __all__ = ["RunResult", "WORK_COUNTS", "DRIFT_QUANTILES", "FALSE_CLOSURE_M", "NETWORKS", "rmse_m", "DriftLog",
            "network_drift", "packet_rate_minutes", "experiences_at_minute", "closure_check", "rtl_counter_readings",
@@ -197,6 +198,7 @@ def run_metrics(name: str, slam, config, t_s: NDArray, gt_xyz_m: NDArray, est_xy
         "real_time_factor": flight / wall_s if wall_s > 0 else math.inf,
         "neuron_steps": int(pops[0].steps),  # per network, including the 200 settling steps
         "spikes": int(slam.net_xyz.spike_total + slam.net_yaw.spike_total),
+        "spike_accounting": spike_accounting(counters),   # spikes, the crossbars' row reads, the fraction unseen
         "silent_steps": {k: int(net.silent_steps) for k, net in nets.items()},
         "split_frames": dict(slam.split_frames),
         "neuron_reset": config.neuron.reset,

@@ -411,7 +411,7 @@ BAD_COUNTERS = st.one_of(
     st.sampled_from([("format",), ("version",), ("duration_s",), ("networks",)]).map(
         lambda p: _counters_with(p, _DELETE)),
     st.sampled_from(["memslam", 2, None, [1]]).map(lambda v: _counters_with(("format",), v)),
-    st.sampled_from([0, 2, "1", None, 1.5]).map(lambda v: _counters_with(("version",), v)),
+    st.sampled_from([0, 3, "1", None, 1.5]).map(lambda v: _counters_with(("version",), v)),
     st.sampled_from([0, -1.0, "1", None, [1], 1e309 * 0]).map(lambda v: _counters_with(("duration_s",), v)),
     st.sampled_from([[], "x", 3, {}]).map(lambda v: _counters_with(("networks",), v)),
     st.sampled_from([[], "x", 3]).map(lambda v: _counters_with(("networks", "a"), v)),

@@ -223,3 +223,4 @@ def test_slam_run_and_hwsim_report_give_one_spike_count(capsys, tmp_path):
         doc["spikes"], doc["row_reads"], doc["spikes_unseen_fraction"])
     nets = acc["networks"].values()
     assert sum(n["spikes"] for n in nets) == acc["spikes"] and all(0 < n["spikes_unseen_fraction"] < 1 for n in nets)
+    assert metrics["spike_accounting"] == acc     # written by the run itself
