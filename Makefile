@@ -32,12 +32,14 @@ system:
 	fi
 
 # the packages are installed by uv (pinned, itself installed by the venv's pip): the same
-# pins as pip would take, in about 7 s instead of 45 s on this 2-core machine
+# pins as pip would take, in about 7 s instead of 45 s on this 2-core machine; bytecode
+# compiled at install as pip does (a process that may not write it would compile every
+# module it imports each time)
 UV_VERSION := 0.13.15
 $(STAMP): pyproject.toml | system
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --disable-pip-version-check uv==$(UV_VERSION)
-	$(VENV)/bin/uv pip install --quiet --python $(PY) -e '.[test]'
+	$(VENV)/bin/uv pip install --quiet --compile-bytecode --python $(PY) -e '.[test]'
 	touch $(STAMP)
 
 venv: system $(STAMP)
@@ -70,7 +72,7 @@ PYTEST_WORKERS ?= auto
 PYTEST_DIST := -n $(PYTEST_WORKERS) --dist loadfile --no-loadscope-reorder
 test: venv
 	$(PY) -m slam.warmup
-	MEMSLAM_REQUIRE_ALL=1 $(PY) -m pytest -q $(PYTEST_DIST)
+	MEMSLAM_REQUIRE_ALL=1 $(PY) -m pytest -q $(PYTEST_DIST) --durations=15
 
 # the slow SPICE tiles left out, and a missing tool skips (the summary names it)
 test-quick: venv
