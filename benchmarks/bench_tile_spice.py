@@ -7,7 +7,10 @@ grid, 1 ms reads at 0.1 V (memristive-paper), the worst column mapped to 80 uA: 
 of tests/test_tile.py (hwsim.validate.tile_equivalence_case, seed = size), at the tile's own ngspice
 settings (hwsim.tile.tile_options) unless --max-step-s / --reltol are given.
 
-    .venv/bin/python benchmarks/bench_tile_spice.py [--sizes 8 16 32] [--duration-s 0.1]
+    .venv/bin/python benchmarks/bench_tile_spice.py [--sizes 8 16 32] [--duration-s 0.1] [--columns-per-deck K]
+
+``--columns-per-deck K`` runs each tile as decks of K columns (docs/design.md#tile-decks-by-columns);
+without it, as the one deck ``hwsim netlist`` writes.
 
 Writes benchmarks/results/tile_spice.json. The machine is shared: the load average before
 and after each run is recorded with it.
@@ -29,7 +32,7 @@ from hwsim.support import atomic_write_text
 from hwsim.tile import simulate_tile_behavioural, simulate_tile_spice, tile_equivalence_case, tile_options
 
 
-def compare(n: int, duration_s: float, overrides: dict) -> dict:
+def compare(n: int, duration_s: float, overrides: dict, columns_per_deck: int | None = None) -> dict:
     gp, gm, counts, drive = tile_equivalence_case(n, duration_s, seed=n)
     options = tile_options(NeuronParams(dt_s=drive.dt_s), drive.dt_s, **overrides)
     load0 = os.getloadavg()[0]
@@ -37,7 +40,8 @@ def compare(n: int, duration_s: float, overrides: dict) -> dict:
     beh = simulate_tile_behavioural(gp, gm, counts, drive=drive)
     t1 = time.perf_counter()
     stats: dict[str, float] = {}
-    ref = simulate_tile_spice(gp, gm, counts, drive=drive, options=options, stats=stats)
+    ref = simulate_tile_spice(gp, gm, counts, drive=drive, options=options, stats=stats,
+                              columns_per_deck=columns_per_deck)
     t2 = time.perf_counter()
     load1 = os.getloadavg()[0]
     err_i = float(np.abs(beh.column_current_a - ref.column_current_a).max() / np.abs(ref.column_current_a).max())
@@ -64,7 +68,7 @@ def compare(n: int, duration_s: float, overrides: dict) -> dict:
     j_worst, worst = max(shifts, key=lambda x: x[1]) if shifts else (-1, float("nan"))
     print(f"  conditioning: a {err_i:.1e} relative current change moves behavioural spikes by up to "
           f"{worst * 1e3:.4f} ms (column {j_worst})", flush=True)
-    return {"size": n, "simulated_s": duration_s, "spice_wall_s": t2 - t1, "spice_s_per_sim_s": (t2 - t1) / duration_s,
+    return {"size": n, "simulated_s": duration_s, "columns_per_deck": columns_per_deck, "spice_wall_s": t2 - t1, "spice_s_per_sim_s": (t2 - t1) / duration_s,
             "behavioural_wall_s": t1 - t0, "load_average_before": load0, "load_average_after": load1,
             "ngspice": stats, "options": dataclasses.asdict(options),
             "column_current_max_error": err_i, "spikes_spice": n_ref, "same_spike_counts": same,
@@ -78,13 +82,15 @@ def main() -> None:
     ap.add_argument("--duration-s", type=float, default=0.1)
     ap.add_argument("--max-step-s", type=float, default=None)
     ap.add_argument("--reltol", type=float, default=None)
+    ap.add_argument("--columns-per-deck", type=int, default=None)
     ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results" / "tile_spice.json"))
     args = ap.parse_args()
     overrides = {k: v for k, v in (("max_step_s", args.max_step_s), ("reltol", args.reltol)) if v is not None}
-    rows = [compare(n, args.duration_s, overrides) for n in args.sizes]
+    rows = [compare(n, args.duration_s, overrides, args.columns_per_deck) for n in args.sizes]
     cmd = "benchmarks/bench_tile_spice.py " + " ".join(
         ["--sizes", *map(str, args.sizes), "--duration-s", f"{args.duration_s:g}"]
-        + [f"--{k.replace('_', '-')} {v:g}" for k, v in overrides.items()])
+        + [f"--{k.replace('_', '-')} {v:g}" for k, v in overrides.items()]
+        + (["--columns-per-deck", str(args.columns_per_deck)] if args.columns_per_deck else []))
     atomic_write_text(args.out, json.dumps({"command": cmd, "cpus": os.cpu_count(), "results": rows}, indent=2) + "\n")
 
 

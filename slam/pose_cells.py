@@ -53,15 +53,11 @@ from hwsim import (Crossbar, CrossbarConfig, MemristorParams, MLIFPopulation, Ne
 from hwsim.rtl import EventCounterModel, RouterModel
 from hwsim.support import ParameterError, check_field, check_integer
 
-from ._pose_cells_numba import read_box as _read_box
+from ._pose_cells_numba import read_box  # the compiled box read, public for benchmarks/bench_pose_step.py
 from .geometry import circular_centroid
 
 __all__ = ["PoseCellParams", "PoseCellNetwork", "FrameActivity", "recurrent_kernel", "recurrent_weights",
            "router_shift", "read_box"]
-
-#: the compiled box read of one step's spikes (the fused kernel's recurrent currents), by a
-#: public name for ``benchmarks/bench_pose_step.py``, which times it alone
-read_box = _read_box
 
 #: largest current a pose cell takes from any source (A): a thousand times the paper's
 #: 1.5 uA step (docs/design.md#pose-cell-parameters)
