@@ -27,7 +27,7 @@ or the modules above, not from them.
 from .crossbar import (Crossbar, CrossbarConfig, gaussian_kernel_3d, wraparound_weight_matrix,
                        wraparound_weight_matrix_reference)
 from .energy import (NetworkCounters, Profile, RunCounters, counters_from_dict, energy_report, load_counters,
-                     load_profile, network_counters, save_counters)
+                     load_profile, network_counters, save_counters, unseen_fraction)
 from .errors import MemslamError, ParameterError, SpiceError, StimulusError
 from .neuron import MLIFPopulation, NeuronTrace, StepEnergy, simulate_neuron
 from .params import MemristorParams, NeuronParams, load_params, save_params
@@ -52,6 +52,7 @@ __all__ = [
     "RunCounters",
     "NetworkCounters",
     "load_counters",
+    "unseen_fraction",
     "counters_from_dict",
     "network_counters",
     "save_counters",

@@ -257,9 +257,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-# the name slam.cli imports (hwsim.support.run_command is the public one)
-run = run_command
-
 
 def main(argv: list[str] | None = None) -> int:
     return run_command(build_parser(), argv)

@@ -55,6 +55,7 @@ __all__ = [
     "counters_from_dict",
     "energy_report",
     "spike_line",
+    "unseen_fraction",
 ]
 
 COMPONENTS = ("neurons", "synaptic_reads", "drivers", "sensing", "routing", "h_bridges", "static")
@@ -373,12 +374,20 @@ def _no_constant(name: str):
     raise ValueError(f"{name} is not a JSON number (JSON has no NaN or Infinity)")
 
 
+def unseen_fraction(spikes: int | None, row_reads: int) -> float | None:
+    """1 - row reads / spikes: the fraction of the neurons' spikes the synapses do not see (a
+    cell's second spike in a step, docs/design.md#energy-ledger); None when the spikes were
+    not counted or there were none."""
+    return 1.0 - row_reads / spikes if spikes else None
+
+
 def spike_line(spikes: int | None, row_reads: int) -> str:
     """``N spikes, R row reads (U % of the spikes unseen by the synapses)``: the neurons'
     spikes against the crossbar's reads, a spiking row once per step (docs/design.md#energy-ledger)."""
     if spikes is None:
         return f"spikes not counted (a counters file of version 1), {row_reads} row reads"
-    unseen = f"{1.0 - row_reads / spikes:.1%}" if spikes else "n/a"
+    u = unseen_fraction(spikes, row_reads)
+    unseen = f"{u:.1%}" if u is not None else "n/a"
     return f"{spikes} spikes, {row_reads} row reads ({unseen} of the spikes unseen by the synapses)"
 
 
@@ -420,7 +429,8 @@ class EnergyReport:
     def spikes_unseen_fraction(self) -> float:
         """1 - row reads / spikes: the spikes the synapses do not see, a cell's second spike
         in a step (docs/design.md#energy-ledger); NaN without counted spikes."""
-        return 1.0 - self.row_reads / self.spikes if self.spikes else math.nan
+        u = unseen_fraction(self.spikes, self.row_reads)
+        return u if u is not None else math.nan
 
     @property
     def energy_per_synaptic_event_j(self) -> float:

@@ -82,7 +82,7 @@ def format_reports(reports: Sequence[EnergyReport], fmt: str = "table", counters
     if fmt == "json":
         doc = {"counters": counters_name, "duration_s": duration,
                "spikes": first.spikes, "row_reads": first.row_reads,
-               "spikes_unseen_fraction": None if math.isnan(first.spikes_unseen_fraction) else first.spikes_unseen_fraction,
+               "spikes_unseen_fraction": first.to_dict()["spikes_unseen_fraction"],
                "synaptic_events": first.synaptic_events,
                "profiles": {r.profile: r.to_dict() for r in reports},
                "anchors_j_per_synaptic_event": {name: v for name, v in ANCHORS}}

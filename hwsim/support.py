@@ -27,7 +27,7 @@ Guards (:mod:`hwsim.guard`)
 CLI (:mod:`hwsim.cliargs`)
     ``Parser`` (one-line usage errors; ``Parser.commands`` names its subcommands),
     ``integer`` and ``number`` (argument types with ranges), ``add_budget_options``
-    (``--max-hours``, ``--max-gb``), ``run_command`` (runs a parsed command: an error one
+    (``--max-hours``, ``--max-memory-gb``), ``run_command`` (runs a parsed command: an error one
     line and status 2, SIGINT and SIGTERM unwinding it; ``hwsim`` and ``slam`` both run so).
 """
 

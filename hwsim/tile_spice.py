@@ -43,10 +43,11 @@ def simulate_tile_spice(gp_s: ArrayLike, gm_s: ArrayLike, counts: ArrayLike, *, 
     """The same tile in ngspice; energies integrated from element voltages and currents.
 
     ``columns_per_deck`` (None: the whole tile in one deck, the deck ``hwsim netlist``
-    writes) runs the tile as decks of that many columns each, all rows in every deck. The
-    partition is exact, not an approximation: the rows are ideal voltage sources and every
-    column line is held at virtual ground, so no column's devices or neuron see another
-    column, and a row's read energy is the sum of what each deck's row source delivers.
+    writes) runs the tile as decks of that many columns each, all rows in every deck. It is
+    the same circuit: the rows are ideal voltage sources and every column line is held at
+    virtual ground, so no column's devices or neuron see another column, and a row's read
+    energy is the sum of what each deck's row source delivers; only ngspice's time steps
+    differ, and the results agree with the one deck within the tiles' bounds (tested).
     It is faster because each neuron reset makes ngspice take ~200 Newton iterations of
     every device in its deck (docs/design.md#tile-decks-by-columns): split by columns, a
     reset costs only its own column's devices. ``stats``, when given, receives ngspice's

@@ -523,7 +523,7 @@ class LocalView:
         """Store the last observed frame's template as a new view cell, though it matched
         (``view``, what :meth:`observe_down` or :meth:`observe` made of it): the loop's call
         for a familiar view whose templates all belong to other places
-        (:attr:`slam.ratslam.RatSlamParams.learn_views_here`). Returns the frame's
+        (:attr:`slam.run_config.RatSlamParams.learn_views_here`). Returns the frame's
         ViewResult as a new view (its template the only match, the most active cell) that
         keeps the heading offset measured against the look-alike: the ground's pattern is
         world-aligned, so a look-alike's bearing shift measures the heading as well as the

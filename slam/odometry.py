@@ -305,8 +305,9 @@ class OdometryAhead:
 class OdometryStream:
     """:func:`compute_odometry` one frame at a time, for a flight whose frames are read once
     (:class:`slam.simulation.FlightStream`): :meth:`step` takes frame k's down image and
-    returns its row of the track. The same operations as the whole-flight computation, row by
-    row (the same track, tested); the sources that need no image are computed at once.
+    returns its row of the track. :func:`compute_odometry` runs it over a whole dataset, so
+    there is one copy of the per-frame step; the sources that need no image are computed at
+    once.
 
     ``source`` has ``name``, ``t_s``, ``imu``, ``altimeter`` and ``velocity_body_m_s`` (a
     :class:`slam.dataset.Dataset` or a stream); ``has_down_frames``: the flight recorded the

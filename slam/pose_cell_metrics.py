@@ -10,7 +10,7 @@ error and its drift in a hover (docs/design.md#pose-cell-metrics).
   experience it closed onto. **Recall**: recalled frames / frames at a true revisit; a frame is
   recalled when the last closure at or before it is true and the map has made no experience
   since (it still follows the old experiences that closure joined).
-- **Tracking error** (:func:`tracking_error_cells`): the decoded P against the true pose in
+- **Tracking error** (:func:`torus_offset_cells` of P and the true pose): the decoded P against the true pose in
   cells (the launch cells plus the true displacement over ``cell_size_m``, the true turn over
   the heading cell), wrapped on the torus. The packets integrate the odometry (turned by the
   heading network's heading) and are pulled by familiar views, never moved by closures: the
@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 from .geometry import wrap_angle_rad
 
 __all__ = ["REVISIT_DISTANCE_M", "REVISIT_FRONT_HEADING_DEG", "HOVER_MAX_SPEED_M_S", "HOVER_MIN_S",
-           "torus_offset_cells", "true_revisits", "closure_scores", "true_pose_cells", "tracking_error_cells",
+           "torus_offset_cells", "true_revisits", "closure_scores", "true_pose_cells",
            "hover_stretches", "hover_drift", "pose_cell_metrics"]
 
 #: a true revisit, and a true closure, is within this of the earlier true position (m), half the
@@ -135,12 +135,6 @@ def true_pose_cells(gt_xyz_m: NDArray, gt_yaw_rad: NDArray, launch_cells: Sequen
     return cells + np.asarray(launch_cells, dtype=np.float64)[None, :]
 
 
-def tracking_error_cells(decoded_cells: NDArray, true_cells: NDArray, shape: Sequence[float]) -> NDArray[np.float64]:
-    """Per frame the decoded P minus the true pose in cells, (n, 4), each axis wrapped on the
-    torus of ``shape`` (x', y', z' of the (x', y', z') network, theta' of the heading network)."""
-    return torus_offset_cells(decoded_cells, true_cells, shape)
-
-
 def hover_stretches(t_s: NDArray, gt_xyz_m: NDArray, max_speed_m_s: float = HOVER_MAX_SPEED_M_S,
                     min_s: float = HOVER_MIN_S) -> list[tuple[int, int]]:
     """The hovers of a flight as (first frame, last frame): the longest runs of frame
@@ -190,7 +184,7 @@ def pose_cell_metrics(t_s: NDArray, gt_xyz_m: NDArray, gt_yaw_rad: NDArray, deco
     decoded = np.asarray(decoded_cells, dtype=np.float64).reshape(-1, 4)
     m = len(decoded)   # the frames the loop mapped: all of them (a silent network ends the run before its metrics)
     t, xyz, yaw = np.asarray(t_s)[:m], np.asarray(gt_xyz_m)[:m], np.asarray(gt_yaw_rad)[:m]
-    err = tracking_error_cells(decoded, true_pose_cells(xyz, yaw, launch_cells, cell_size_m, int(shape[3])), shape)
+    err = torus_offset_cells(decoded, true_pose_cells(xyz, yaw, launch_cells, cell_size_m, int(shape[3])), shape)
     xyz_err, theta_err = _quantiles(np.linalg.norm(err[:, :3], axis=1)), _quantiles(np.abs(err[:, 3]))
     drift = hover_drift(t, err, hover_stretches(t, xyz), shape)
     out: dict[str, Any] = {"closure_precision": scores["closure_precision"],

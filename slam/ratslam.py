@@ -13,19 +13,16 @@ import time
 
 import numpy as np
 
-from .frame_source import FrameInput, FrameSource, dataset_down_camera
-from .heading import heading_weight
-from .loop import LEARN_MAX_CLIMB_M_S, NetworkSilent, RatSlam, view_camera
+from .frame_source import FrameSource, dataset_down_camera
+from .loop import RatSlam
 from .odometry import integrate_track
-from .run_config import RatSlamConfig, RatSlamParams, simulation_config_for, with_router
-from .run_metrics import (DRIFT_QUANTILES, WORK_COUNTS, RunResult, closure_check, experiences_at_minute,
-                          packet_rate_minutes, rmse_m, run_metrics)
+from .run_config import RatSlamConfig, RatSlamParams, simulation_config_for
+from .run_metrics import RunResult, rmse_m, run_metrics
 from .run_writer import write_run
 
-__all__ = ["run_ratslam", "RatSlam", "RatSlamConfig", "RatSlamParams", "RunResult", "FrameInput", "NetworkSilent",
-           "write_run", "rmse_m", "simulation_config_for", "with_router", "dataset_down_camera", "view_camera",
-           "heading_weight", "LEARN_MAX_CLIMB_M_S", "WORK_COUNTS", "DRIFT_QUANTILES", "closure_check",
-           "experiences_at_minute", "packet_rate_minutes"]
+#: what a run's users take from here (the rest lives in the modules named above)
+__all__ = ["run_ratslam", "RunResult", "RatSlamConfig", "RatSlamParams", "write_run", "rmse_m",
+           "simulation_config_for", "dataset_down_camera"]
 
 
 def run_ratslam(dataset, config: RatSlamConfig | None = None, progress: bool = False,

@@ -9,14 +9,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from hwsim import RunCounters
+from hwsim import RunCounters, unseen_fraction
 
 __all__ = ["spike_accounting"]
-
-
-def _unseen(spikes: int | None, row_reads: int) -> float | None:
-    """1 - row reads / spikes; None when the spikes were not counted or there were none."""
-    return 1.0 - row_reads / spikes if spikes else None
 
 
 def spike_accounting(counters: RunCounters) -> dict[str, Any]:
@@ -24,7 +19,7 @@ def spike_accounting(counters: RunCounters) -> dict[str, Any]:
     the neurons' spikes, the crossbars' row reads (``output_spikes``) and the fraction of
     spikes the synapses do not see, for the flight and per network."""
     nets = {name: {"spikes": n.spikes, "row_reads": int(n.output_spikes),
-                   "spikes_unseen_fraction": _unseen(n.spikes, int(n.output_spikes))}
+                   "spikes_unseen_fraction": unseen_fraction(n.spikes, int(n.output_spikes))}
             for name, n in counters.networks.items()}
     spikes, rows = counters.spikes(), counters.row_reads()
-    return {"spikes": spikes, "row_reads": rows, "spikes_unseen_fraction": _unseen(spikes, rows), "networks": nets}
+    return {"spikes": spikes, "row_reads": rows, "spikes_unseen_fraction": unseen_fraction(spikes, rows), "networks": nets}

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from slam.pose_cell_metrics import (closure_scores, hover_drift, hover_stretches, pose_cell_metrics, torus_offset_cells,
-                                    tracking_error_cells, true_pose_cells, true_revisits)
+                                    true_pose_cells, true_revisits)
 
 SHAPE = (24.0, 24.0, 24.0, 36.0)
 LAUNCH = (12.0, 12.0, 12.0, 0.0)
@@ -87,9 +87,9 @@ def test_tracking_error_is_zero_for_the_true_pose_and_the_offset_for_a_shifted_o
     assert truth[-1] == pytest.approx([27.0, 9.0, 12.5, 35.0])
     decoded = truth % np.array(SHAPE)       # what a network decodes: in [0, n)
     assert decoded[-1, 0] == pytest.approx(3.0)
-    assert np.abs(tracking_error_cells(decoded, truth, SHAPE)).max() < 1e-9
+    assert np.abs(torus_offset_cells(decoded, truth, SHAPE)).max() < 1e-9
     offset = np.array([0.5, -1.0, 0.25, -2.0])
-    err = tracking_error_cells((truth + offset) % np.array(SHAPE), truth, SHAPE)
+    err = torus_offset_cells((truth + offset) % np.array(SHAPE), truth, SHAPE)
     assert err == pytest.approx(np.broadcast_to(offset, err.shape))
     # across the edge the shorter way: 23.5 against a true 24.5 (= 0.5) is -1, not 23
     assert torus_offset_cells([23.5, 35.5], [0.5, 0.5], [24.0, 36.0]) == pytest.approx([-1.0, -1.0])

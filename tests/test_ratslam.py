@@ -556,14 +556,17 @@ def test_streamed_flight_gives_the_run_of_the_dataset(short_flight):
     a, b = run_ratslam(ds), run_ratslam(stream)
     assert np.array_equal(a.estimate_xyz_m, b.estimate_xyz_m) and np.array_equal(a.estimate_yaw_rad, b.estimate_yaw_rad)
     assert np.array_equal(a.odometry_xyz_m, b.odometry_xyz_m) and np.array_equal(a.odometry_yaw_rad, b.odometry_yaw_rad)
-    for source in ("visual_inertial", "imu", "gps_velocity"):   # the track, row by row and at once
-        params = OdometryParams(source=source)
-        whole = compute_odometry(ds, params, SIM.down_camera)
-        rows = OdometryStream(ds, params, SIM.down_camera, True)
-        for k in range(len(ds)):
-            rows.step(k, ds.down_frames[k])
-        for x, y in zip(whole, rows.track()):
-            assert np.array_equal(x, y), source
+    # the visual track from the stream's frames, rendered in chunks as the loop reads them,
+    # row by row, against the dataset's stored frames at once (compute_odometry runs the
+    # same OdometryStream: what differs is where the frames come from; the sources that read
+    # no image have nothing to differ in)
+    params = OdometryParams(source="visual_inertial")
+    whole = compute_odometry(ds, params, SIM.down_camera)
+    rows = OdometryStream(stream, params, SIM.down_camera, True)
+    for k, (_, down) in enumerate(stream.frames()):
+        rows.step(k, down)
+    for x, y in zip(whole, rows.track(), strict=True):
+        assert np.array_equal(x, y)
     assert np.array_equal(a.experience_map.positions_xyz_m, b.experience_map.positions_xyz_m)
     for name in ("loop_closures", "experiences", "view_templates", "spikes", "views_injected", "rmse_m"):
         assert a.metrics[name] == b.metrics[name], name
