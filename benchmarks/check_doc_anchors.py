@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/check_doc_anchors.py [--root DIR] [--quiet]
 
 The code cites its notes as ``docs/<file>.md#<anchor>`` for the pages of DOC_NAMES (design,
-errata, commands, measurements; also ``design.md#<anchor>`` without the folder, and
+errata, commands, measurements, devices; also ``design.md#<anchor>`` without the folder, and
 ``../docs/...`` from a sub-folder's README),
 in comments, docstrings and markdown. This script lists every such citation with its
 file and line, computes the anchors that docs/*.md define (the GitHub slug of every
@@ -25,7 +25,7 @@ import sys
 from pathlib import Path
 from typing import NamedTuple
 
-DOC_NAMES = ("design", "errata", "commands", "measurements")
+DOC_NAMES = ("design", "errata", "commands", "measurements", "devices")
 # folders that hold no source of the repository (tools' caches, environments, VCS)
 SKIP_DIRS = {".git", ".venv", "venv", "__pycache__", ".pytest_cache", ".hypothesis", "node_modules",
              "build", "dist", ".mypy_cache", ".ruff_cache", ".tox", "out"}
