@@ -29,6 +29,7 @@ from .crossbar import (Crossbar, CrossbarConfig, gaussian_kernel_3d, wraparound_
 from .energy import (NetworkCounters, Profile, RunCounters, counters_from_dict, energy_report, load_counters,
                      load_profile, network_counters, save_counters, unseen_fraction)
 from .errors import MemslamError, ParameterError, SpiceError, StimulusError
+from .mismatch import CellParameters, NeuronMismatch, cell_parameters
 from .neuron import MLIFPopulation, NeuronTrace, StepEnergy, simulate_neuron
 from .params import MemristorParams, NeuronParams, load_params, save_params
 
@@ -38,6 +39,9 @@ __all__ = [
     "MemristorParams",
     "NeuronParams",
     "MLIFPopulation",
+    "NeuronMismatch",
+    "CellParameters",
+    "cell_parameters",
     "NeuronTrace",
     "StepEnergy",
     "simulate_neuron",

@@ -100,6 +100,9 @@ class NeuronConstants(NamedTuple):
     # dt / C (s/F), computed here and not in the kernels: under reassociation LLVM rewrites
     # (dt / C) * x as (dt * x) / C, a division per cell in the vectorised loops
     dt_over_c: float
+    # the cells have parameters of their own (NeuronState's c_f ... k_ohm_per_c, hwsim.mismatch):
+    # the kernels read those instead of c_f, v_th_v, m0_ohm, k_ohm_per_c, r_on_ohm, r_off_ohm above
+    per_cell: bool = False
 
 
 class NeuronState(NamedTuple):
@@ -110,7 +113,9 @@ class NeuronState(NamedTuple):
     m, g, e : carried M (ohm), 1/M (S) and exp(-dt/(M C)) of the incremental integrator
         (kept consistent with phi by :func:`sync_cache`);
     count, first : spikes of each cell in the last step, offset of the first (s; only
-        meaningful where count > 0).
+        meaningful where count > 0);
+    c_f, v_th_v, m0_ohm, r_on_ohm, r_off_ohm, k_ohm_per_c : each cell's parameters
+        (:class:`hwsim.CellParameters`), read where the constants say ``per_cell``.
     """
 
     v: np.ndarray
@@ -121,15 +126,22 @@ class NeuronState(NamedTuple):
     e: np.ndarray
     count: np.ndarray
     first: np.ndarray
+    c_f: np.ndarray
+    v_th_v: np.ndarray
+    m0_ohm: np.ndarray
+    r_on_ohm: np.ndarray
+    r_off_ohm: np.ndarray
+    k_ohm_per_c: np.ndarray
 
 
-def neuron_constants(neuron, memristor) -> NeuronConstants:
-    """The kernel constants of :class:`hwsim.NeuronParams` and :class:`hwsim.MemristorParams`."""
+def neuron_constants(neuron, memristor, per_cell: bool = False) -> NeuronConstants:
+    """The kernel constants of :class:`hwsim.NeuronParams` and :class:`hwsim.MemristorParams`
+    (``per_cell``: the cells' own parameters in the state are read instead)."""
     clock = int(round(neuron.clock_period_s / neuron.dt_s)) if neuron.clock_period_s > 0 else 0
     return NeuronConstants(float(neuron.dt_s), float(neuron.c_f), float(neuron.v_th_v), float(neuron.v_reset_v),
                            float(memristor.m0_ohm), float(memristor.k_ohm_per_c), float(memristor.r_on_ohm),
                            float(memristor.r_off_ohm), neuron.reset == "alternating", clock,
-                           float(neuron.dt_s) / float(neuron.c_f))
+                           float(neuron.dt_s) / float(neuron.c_f), bool(per_cell))
 
 
 @nb.njit(inline="always", **_OPTS)

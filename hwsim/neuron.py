@@ -71,6 +71,7 @@ from .errors import ParameterError, StimulusError
 from .kernels import (INCREMENTAL_D_MAX, METHOD_CODES, SERIES_HG_MAX, SERIES_U_MAX, V_SNAP_V, NeuronState,
                       neuron_constants, population_step, sum_of)
 from .memristor import m_from_flux
+from .mismatch import CellParameters, NeuronMismatch, cell_parameters
 from .params import MemristorParams, NeuronParams, check_float_array
 
 __all__ = ["MLIFPopulation", "PopulationBase", "NeuronTrace", "StepEnergy", "simulate_neuron", "METHODS", "BACKENDS",
@@ -141,9 +142,32 @@ def _predict_flux(v, vinf, tau, h):
     return h * (v + 0.5 * (vinf - v) * h / tau)
 
 
-def _exact_numpy(st, i_a, npar: NeuronParams, mpar: MemristorParams, idx=None, spike_log=None):
-    """Exact step of the cells ``idx`` (all by default). Returns the three energies (J)."""
-    c, v_th, v_reset = npar.c_f, npar.v_th_v, npar.v_reset_v
+def _pick(x, idx):
+    """``x`` at the cells ``idx``: a per-cell array indexed, a scalar as it is."""
+    return x[idx] if isinstance(x, np.ndarray) else x
+
+
+def _params(npar: NeuronParams, mpar: MemristorParams, cells: CellParameters | None, idx=None):
+    """(C, V_th, memristor) of the cells ``idx`` (all when None): the scalars of the
+    parameters where ``cells`` is None (nominal), else the per-cell arrays; the memristor is
+    anything with m0_ohm, k_ohm_per_c, r_on_ohm and r_off_ohm (what m_from_flux reads)."""
+    if cells is None:
+        return npar.c_f, npar.v_th_v, mpar
+    p = cells if idx is None else CellParameters(*(a[idx] for a in cells))
+    return p.c_f, p.v_th_v, p
+
+
+def _stored_change(c, ok, dv2) -> float:
+    """The change of the stored energy C V^2 / 2 summed over the cells ``ok`` (dv2: V_end^2 - V^2)."""
+    if isinstance(c, np.ndarray):
+        return 0.5 * float(np.sum(np.where(ok, c * dv2, 0.0)))
+    return 0.5 * c * float(np.sum(np.where(ok, dv2, 0.0)))
+
+
+def _exact_numpy(st, i_a, npar: NeuronParams, mpar: MemristorParams, idx=None, spike_log=None, cells=None):
+    """Exact step of the cells ``idx`` (all by default), with the per-cell parameters
+    ``cells`` (None: the nominal scalars). Returns the three energies (J)."""
+    v_reset = npar.v_reset_v
     alternating = npar.reset == "alternating"
     idx = np.arange(st.v.size) if idx is None else np.asarray(idx, dtype=np.intp)
     all_idx = idx
@@ -154,9 +178,10 @@ def _exact_numpy(st, i_a, npar: NeuronParams, mpar: MemristorParams, idx=None, s
     t_in = np.zeros(st.v.size)
     while idx.size:
         vv, pp, ii, hl, pol = st.v[idx], st.phi[idx], i_a[idx], h_left[idx], st.polarity[idx]
+        c, v_th, mp = _params(npar, mpar, cells, idx)
         # predictor: M at the start; corrector: M at the midpoint flux of the segment
-        m = m_from_flux(pp, mpar)
-        m = m_from_flux(pp + 0.5 * pol * _predict_flux(vv, ii * m, m * c, hl), mpar)
+        m = m_from_flux(pp, mp)
+        m = m_from_flux(pp + 0.5 * pol * _predict_flux(vv, ii * m, m * c, hl), mp)
         tau, vinf = m * c, ii * m
         v_end, _, _ = _segment(vv, vinf, tau, m, hl)
         # the relaxation is monotonic, so V_th is crossed within the segment iff v_end >= V_th
@@ -193,20 +218,23 @@ def _snap(st, i_a, idx) -> None:
     st.v[idx] = np.where((i_a[idx] == 0.0) & (np.abs(v) < V_SNAP_V), 0.0, v)
 
 
-def _sync_numpy(st, npar: NeuronParams, mpar: MemristorParams, idx=slice(None)) -> None:
+def _sync_numpy(st, npar: NeuronParams, mpar: MemristorParams, idx=None, cells=None) -> None:
     """The incremental integrator's carried M, 1/M and decay factor, from the flux."""
-    m = m_from_flux(st.phi[idx], mpar)
+    c, _, mp = _params(npar, mpar, cells, idx)
+    idx = slice(None) if idx is None else idx
+    m = m_from_flux(st.phi[idx], mp)
     st.m[idx], st.g[idx] = m, 1.0 / m
-    st.e[idx] = np.exp(-npar.dt_s / (m * npar.c_f))
+    st.e[idx] = np.exp(-npar.dt_s / (m * c))
 
 
-def _incremental_numpy(st, i_a, npar: NeuronParams, mpar: MemristorParams, spike_log=None):
+def _incremental_numpy(st, i_a, npar: NeuronParams, mpar: MemristorParams, spike_log=None, cells=None):
     """Incremental step (hwsim.kernels.incremental_block in numpy). Returns the energies (J)."""
-    dt, c, v_th = npar.dt_s, npar.c_f, npar.v_th_v
+    dt = npar.dt_s
+    c, v_th, mp = _params(npar, mpar, cells)
     a_c = dt / c
     vv, pp, ii, m, g, e, pol = st.v, st.phi, i_a, st.m, st.g, st.e, st.polarity
     hg = a_c * g
-    s_mid = mpar.m0_ohm**2 + 2.0 * mpar.k_ohm_per_c * (pp + 0.5 * pol * (dt * (vv + 0.5 * (ii * m - vv) * hg)))
+    s_mid = mp.m0_ohm**2 + 2.0 * mp.k_ohm_per_c * (pp + 0.5 * pol * (dt * (vv + 0.5 * (ii * m - vv) * hg)))
     m1 = 0.5 * (m + s_mid * g)                # Newton for sqrt, 1/M carried
     d = m1 * g - 1.0
     g1 = g * (1.0 - d)                        # Newton for 1/M
@@ -217,12 +245,12 @@ def _incremental_numpy(st, i_a, npar: NeuronParams, mpar: MemristorParams, spike
     v_end = vinf + av * e1
     flux = vinf * dt + av * (m1 * c) * (1.0 - e1)
     flag = ((v_end >= v_th) | (vv >= v_th) | (np.abs(d) > INCREMENTAL_D_MAX)
-            | (s_mid <= mpar.r_on_ohm**2) | (s_mid >= mpar.r_off_ohm**2))
+            | (s_mid <= mp.r_on_ohm**2) | (s_mid >= mp.r_off_ohm**2))
     quiet = (vv == 0.0) & (ii == 0.0)     # stays as it is, carried values too
     v_end = np.where((ii == 0.0) & (np.abs(v_end) < V_SNAP_V), 0.0, v_end)
     ok = ~flag & ~quiet
     e_src = float(np.sum(np.where(ok, ii * flux, 0.0)))
-    e_mem = e_src - 0.5 * c * float(np.sum(np.where(ok, v_end * v_end - vv * vv, 0.0)))  # energy balance
+    e_mem = e_src - _stored_change(c, ok, v_end * v_end - vv * vv)  # energy balance
     st.v[ok], st.phi[ok] = v_end[ok], pp[ok] + pol[ok] * flux[ok]
     st.m[ok], st.g[ok], st.e[ok] = m1[ok], g1[ok], e1[ok]
     st.count[~flag] = 0
@@ -230,10 +258,10 @@ def _incremental_numpy(st, i_a, npar: NeuronParams, mpar: MemristorParams, spike
     fl = np.flatnonzero(flag)
     e_rst = 0.0
     if fl.size:
-        src, mem, e_rst = _exact_numpy(st, i_a, npar, mpar, fl, spike_log)
+        src, mem, e_rst = _exact_numpy(st, i_a, npar, mpar, fl, spike_log, cells)
         e_src += src
         e_mem += mem
-        _sync_numpy(st, npar, mpar, fl)
+        _sync_numpy(st, npar, mpar, fl, cells)
     return e_src, e_mem, e_rst
 
 
@@ -256,12 +284,13 @@ def _series_m_numpy(pp, vv, ii, h, pol, m_c, g_c, c, m02, k2, ron2, roff2, u_max
     return ok, m, g
 
 
-def _series_numpy(st, i_a, npar: NeuronParams, mpar: MemristorParams, spike_log=None):
+def _series_numpy(st, i_a, npar: NeuronParams, mpar: MemristorParams, spike_log=None, cells=None):
     """Series step (hwsim.kernels.series_block in numpy). Returns the energies (J)."""
-    dt, c, v_th, v_reset = npar.dt_s, npar.c_f, npar.v_th_v, npar.v_reset_v
+    dt, v_reset = npar.dt_s, npar.v_reset_v
+    c, v_th, mp = _params(npar, mpar, cells)
     a_c = dt / c
-    m02, k2 = mpar.m0_ohm**2, 2.0 * mpar.k_ohm_per_c
-    ron2, roff2 = mpar.r_on_ohm**2, mpar.r_off_ohm**2
+    m02, k2 = mp.m0_ohm**2, 2.0 * mp.k_ohm_per_c
+    ron2, roff2 = mp.r_on_ohm**2, mp.r_off_ohm**2
     vv, pp, ii, m_c, g_c, e_c, pol = st.v.copy(), st.phi.copy(), i_a, st.m, st.g, st.e, st.polarity.copy()
     # the vectorised pass (eq. 1 over the step, M at the predicted midpoint, by series)
     s0 = m02 + k2 * pp
@@ -280,12 +309,13 @@ def _series_numpy(st, i_a, npar: NeuronParams, mpar: MemristorParams, spike_log=
     v_end = np.where((ii == 0.0) & (np.abs(v_end) < V_SNAP_V), 0.0, v_end)
     ok = ~flag
     e_src = float(np.sum(np.where(ok, ii * flux, 0.0)))
-    e_mem = e_src - 0.5 * c * float(np.sum(np.where(ok, v_end * v_end - vv * vv, 0.0)))  # energy balance
+    e_mem = e_src - _stored_change(c, ok, v_end * v_end - vv * vv)  # energy balance
     st.v[ok], st.phi[ok] = v_end[ok], pp[ok] + pol[ok] * flux[ok]
     st.count[ok] = 0
     # the flagged cells: a single crossing by series (hwsim.kernels.series_cross)
     fl = np.flatnonzero(flag)
     f_v, f_p, f_i, f_o, f_m, f_g = vv[fl], pp[fl], ii[fl], pol[fl], m_c[fl], g_c[fl]
+    c, v_th, m02, k2, ron2, roff2 = (_pick(x, fl) for x in (c, v_th, m02, k2, ron2, roff2))
     okc, m, g = _series_m_numpy(f_p, f_v, f_i, dt, f_o, f_m, f_g, c, m02, k2, ron2, roff2, SERIES_U_MAX)
     tau, vi = m * c, f_i * m
     den = 2.0 * vi - f_v - v_th
@@ -329,23 +359,25 @@ def _series_numpy(st, i_a, npar: NeuronParams, mpar: MemristorParams, spike_log=
         spike_log.extend(zip(done.tolist(), h[okc].tolist()))
     e_src += float(np.sum(src[okc]))
     e_mem += float(np.sum(mem[okc]))
-    e_rst = 0.5 * c * (v_th**2 - v_reset**2) * done.size
+    rst1 = 0.5 * c * (v_th**2 - v_reset**2)
+    e_rst = float(np.sum(rst1[okc])) if isinstance(rst1, np.ndarray) else rst1 * done.size
     # the rest by the exact path, then synced
     ex = fl[~okc]
     if ex.size:
-        src, mem, rst = _exact_numpy(st, i_a, npar, mpar, ex, spike_log)
+        src, mem, rst = _exact_numpy(st, i_a, npar, mpar, ex, spike_log, cells)
         e_src += src
         e_mem += mem
         e_rst += rst
-        _sync_numpy(st, npar, mpar, ex)
+        _sync_numpy(st, npar, mpar, ex, cells)
     return e_src, e_mem, e_rst
 
 
-def _euler_numpy(st, i_a, npar: NeuronParams, mpar: MemristorParams, spike_log=None):
+def _euler_numpy(st, i_a, npar: NeuronParams, mpar: MemristorParams, spike_log=None, cells=None):
     """One forward-Euler step, eq. (2); spikes at the end of the step. Returns the energies
     (J) and the smallest M of the step."""
-    c, v_th, v_reset, dt = npar.c_f, npar.v_th_v, npar.v_reset_v, npar.dt_s
-    m = m_from_flux(st.phi, mpar)
+    v_reset, dt = npar.v_reset_v, npar.dt_s
+    c, v_th, mp = _params(npar, mpar, cells)
+    m = m_from_flux(st.phi, mp)
     v = st.v
     v_new = dt / (m * c) * (-v + i_a * m) + v  # eq. (2)
     e_src = float(np.sum(i_a * v)) * dt
@@ -426,6 +458,10 @@ class MLIFPopulation(PopulationBase):
         (``neuron.reset`` chooses the paper's reset or the alternating one).
     method : ``"series"`` (default), ``"incremental"``, ``"exact"`` or ``"euler"`` (eq. 2).
     backend : ``"numba"`` (default) or ``"numpy"`` (reference).
+    mismatch : :class:`hwsim.NeuronMismatch`, the cell-to-cell spread of C, V_th, M0, R_ON and
+        R_OFF (drawn once by :func:`hwsim.cell_parameters`, :attr:`cells`); None or an ideal
+        one: every cell the nominal one, stepped with the parameters' scalars
+        (docs/devices.md#neuron-mismatch).
 
     Attributes
     ----------
@@ -442,17 +478,28 @@ class MLIFPopulation(PopulationBase):
 
     def __init__(self, shape: int | Sequence[int], neuron: NeuronParams | None = None,
                  memristor: MemristorParams | None = None, method: str = "series",
-                 backend: str | None = None) -> None:
+                 backend: str | None = None, mismatch: NeuronMismatch | None = None) -> None:
         self._setup("MLIFPopulation", shape, neuron, memristor, method, METHODS)
         if backend is None:
             backend = "numba"
         if backend not in BACKENDS:
             raise ParameterError(f"MLIFPopulation: unknown backend {backend!r} (choose from {', '.join(BACKENDS)})")
+        if mismatch is not None and not isinstance(mismatch, NeuronMismatch):
+            raise ParameterError(f"MLIFPopulation: mismatch must be a NeuronMismatch or None, got {mismatch!r}")
         self.backend = backend
+        self.mismatch = mismatch
         n = int(np.prod(self.shape))
-        self._state = NeuronState(v=np.full(n, self.neuron.v_reset_v), phi=np.zeros(n),
-                                  polarity=np.ones(n), m=np.empty(n), g=np.empty(n),
-                                  e=np.empty(n), count=np.zeros(n, dtype=np.int32), first=np.full(n, np.nan))
+        cells = cell_parameters(n, self.neuron, self.memristor, mismatch)
+        for a in cells:
+            a.flags.writeable = False
+        # per cell: the kernels read the cells' arrays; nominal: the constants' scalars, as before
+        self._per_cell = mismatch is not None and not mismatch.ideal
+        self._cells = cells
+        self.constants = self.constants._replace(per_cell=self._per_cell)
+        self._state = NeuronState(np.full(n, self.neuron.v_reset_v), np.zeros(n), np.ones(n), np.empty(n),
+                                  np.empty(n), np.empty(n), np.zeros(n, dtype=np.int32), np.full(n, np.nan),
+                                  cells.c_f, cells.v_th_v, cells.m0_ohm, cells.r_on_ohm, cells.r_off_ohm,
+                                  cells.k_ohm_per_c)
         self._sync()
         self.t_s = 0.0
         self.steps = 0
@@ -460,7 +507,18 @@ class MLIFPopulation(PopulationBase):
         self.clock_ticks = 0
         self.energy = StepEnergy()
         self.energy_total = StepEnergy()
-        self.m_min_ohm = float(self.memristor.m0_ohm)
+        self.m_min_ohm = float(np.min(cells.m0_ohm)) if self._per_cell else float(self.memristor.m0_ohm)
+
+    @property
+    def cells(self) -> CellParameters:
+        """The cells' parameters (:class:`hwsim.CellParameters`, flat read-only arrays; the
+        nominal values everywhere without mismatch)."""
+        return self._cells
+
+    @property
+    def _numpy_cells(self) -> CellParameters | None:
+        """What the numpy kernels take: the cells' parameters, or None for the nominal scalars."""
+        return self._cells if self._per_cell else None
 
     @property
     def toggles(self) -> int:
@@ -471,7 +529,7 @@ class MLIFPopulation(PopulationBase):
 
     def _sync(self) -> None:
         """Recompute the incremental integrator's carried values from the flux."""
-        _sync_numpy(self._state, self.neuron, self.memristor)
+        _sync_numpy(self._state, self.neuron, self.memristor, cells=self._numpy_cells)
 
     # state views, shaped like the population
     @property
@@ -497,7 +555,7 @@ class MLIFPopulation(PopulationBase):
 
     @property
     def m_ohm(self) -> NDArray[np.float64]:
-        return m_from_flux(self._state.phi, self.memristor).reshape(self.shape)
+        return m_from_flux(self._state.phi, self._cells if self._per_cell else self.memristor).reshape(self.shape)
 
     @property
     def polarity(self) -> NDArray[np.float64]:
@@ -533,14 +591,16 @@ class MLIFPopulation(PopulationBase):
         self.spike_total += int(spikes)
 
     def check_euler_stable(self, m_min_ohm: float) -> None:
-        """Refuse an Euler step taken at M below dt / (2 C), where eq. (2) is unstable."""
+        """Refuse an Euler step taken at M below dt / (2 C), where eq. (2) is unstable (with
+        mismatch: C the smallest of the cells', a bound on the safe side)."""
         self.m_min_ohm = min(self.m_min_ohm, float(m_min_ohm))
-        limit = euler_stable_m_ohm(self.neuron)
+        n = self.neuron
+        c_f = float(np.min(self._cells.c_f)) if self._per_cell else n.c_f
+        limit = euler_stable_m_ohm(n) if not self._per_cell else n.dt_s / (2.0 * c_f)
         if self.method == "euler" and m_min_ohm < limit:
-            n = self.neuron
             raise ParameterError(
-                f"forward Euler (eq. 2) is unstable: dt = {n.dt_s:g} s > 2 M C = {2 * m_min_ohm * n.c_f:.3g} s "
-                f"(M = {m_min_ohm:.4g} ohm, C = {n.c_f:g} F; stable for M >= {limit:.4g} ohm): "
+                f"forward Euler (eq. 2) is unstable: dt = {n.dt_s:g} s > 2 M C = {2 * m_min_ohm * c_f:.3g} s "
+                f"(M = {m_min_ohm:.4g} ohm, C = {c_f:g} F; stable for M >= {limit:.4g} ohm): "
                 f"use method 'incremental' or 'exact'")
 
     def step(self, current_a: ArrayLike, spike_log: list | None = None) -> NDArray[np.bool_]:
@@ -557,13 +617,16 @@ class MLIFPopulation(PopulationBase):
             i = self._current(current_a)
             if flip:
                 np.negative(st.polarity, out=st.polarity)
-            e = _NUMPY_KERNELS[self.method](st, i, self.neuron, self.memristor, spike_log=spike_log)
+            e = _NUMPY_KERNELS[self.method](st, i, self.neuron, self.memristor, spike_log=spike_log,
+                                            cells=self._numpy_cells)
             spikes = int(st.count.sum())
             spiked = self.spike_count > 0
             if self.method == "euler":
                 self.check_euler_stable(e[3])
                 e = e[:3]
         else:
+            if self._per_cell:  # pragma: no cover - until the compiled kernels read the cells' arrays
+                raise ParameterError("MLIFPopulation: mismatch needs backend='numpy' (for now)")
             spiked = np.empty(self.shape, dtype=np.bool_)
             # the finiteness test, the step and the count in one compiled call (kernels.population_step)
             finite, e0, e1, e2, m_min, spikes = population_step(st, self._shaped(current_a), self.constants, flip,
