@@ -12,7 +12,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.memslam-installed
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: demo test test-quick system venv brian2-venv figures report bench evaluate rtl-synth measurements clean
+.PHONY: demo test test-quick system venv brian2-venv figures report bench evaluate ablation rtl-synth measurements clean
 
 system:
 	@missing=""; \
@@ -108,6 +108,10 @@ rtl-synth: venv
 
 evaluate: venv
 	$(PY) benchmarks/evaluate_slam.py --out reports/slam
+
+# what each part of the Rat-SLAM buys per evaluation flight (after make evaluate): about 1 h on one core
+ablation: venv
+	$(PY) benchmarks/ablate_slam.py --evaluation reports/slam --out reports/slam/ablation
 
 # docs/measurements.md from benchmarks/results/*.json
 measurements: venv

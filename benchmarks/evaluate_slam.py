@@ -95,8 +95,9 @@ def configs(source: str, silenced: bool, tables: dict | None = None, noise_scale
 
 
 def fly(flight: str, source: str, seed: int, silenced: bool, out: str, tables: dict | None = None,
-        noise_scale: float = 1.0) -> dict:
-    """One run in a worker process: its kept metrics (or the error that ended it)."""
+        noise_scale: float = 1.0, keep_folder: bool = True) -> dict:
+    """One run in a worker process: its kept metrics (or the error that ended it); seed 0's
+    run folder is written to OUT unless not ``keep_folder``."""
     from slam.loop import NetworkSilent
     from slam.ratslam import run_ratslam
     from slam.run_writer import write_run
@@ -115,7 +116,7 @@ def fly(flight: str, source: str, seed: int, silenced: bool, out: str, tables: d
     except NetworkSilent as exc:
         return dict(row, error=str(exc))
     row.update({k: res.metrics[k] for k in KEEP})
-    if seed == 0 and not silenced:
+    if seed == 0 and not silenced and keep_folder:
         write_run(res, Path(out) / run_key(flight, source, seed), overwrite=True)
     return row
 

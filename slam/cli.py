@@ -196,6 +196,10 @@ def _sweep_options(p: argparse.ArgumentParser) -> None:
                    help="hardware profile of the energy (repeatable; default memristive-paper)")
     p.add_argument("--break-factor", type=number(positive=True), default=2.0,
                    help="the SLAM breaks where the median RMSE exceeds this times the nominal's; default 2")
+    p.add_argument("--min-precision", type=number(nonneg=True), default=0.8,
+                   help="it breaks where the median closure precision falls below this; default 0.8")
+    p.add_argument("--min-recall-fraction", type=number(nonneg=True), default=0.5,
+                   help="and where the median closure recall falls below this times the nominal's; default 0.5")
     add_cluster_options(p)
 
 

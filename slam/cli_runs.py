@@ -63,19 +63,22 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     r = run_sweep(args.axis, args.values, args.seeds, args.trajectory, args.out, workers=args.workers,
                   scheduler=args.scheduler, seed0=args.seed0, config=tables,
                   profiles=profiles, break_factor=args.break_factor, progress=not args.no_progress,
-                  connect_timeout_s=args.connect_timeout_s)
+                  connect_timeout_s=args.connect_timeout_s, min_precision=args.min_precision,
+                  min_recall_fraction=args.min_recall_fraction)
     t = r.table
     print(f"{args.trajectory}, {r.axis.name}: {len(t)} values x {args.seeds} seeds "
           f"({r.new_runs} new runs, {r.skipped_runs} already in {args.out})")
-    print(f"  {'value':>12s} {'RMSE median [m]':>16s} {'loop closures':>14s} {'energy [J]':>11s}")
+    print(f"  {'value':>12s} {'RMSE median [m]':>16s} {'loop closures':>14s} {'precision':>9s} {'recall':>6s} "
+          f"{'energy [J]':>11s}")
     for _, row in t.iterrows():
-        mark = "  nominal" if row["nominal"] else ("  broken" if row["broken"] else "")
+        mark = "  nominal" if row["nominal"] else (f"  broken ({row['broken_by']})" if row["broken"] else "")
         e = row.get(f"energy_median_j.{profiles[0]}", float("nan"))
         print(f"  {str(row['value']):>12s} {row['rmse_median_m']:16.3f} {row['loop_closures_mean']:14.2f} "
-              f"{e:11.3g}{mark}")
+              f"{row['closure_precision_median']:9.2f} {row['closure_recall_median']:6.2f} {e:11.3g}{mark}")
     nominal = t.attrs.get("nominal_rmse_median_m", float("nan"))
     where = ", ".join(str(b) for b in r.breaks) if r.breaks else "nowhere on this grid"
-    print(f"  breaks (median RMSE > {args.break_factor:g} x the nominal {nominal:.3f} m): {where}")
+    print(f"  breaks (median RMSE > {args.break_factor:g} x the nominal {nominal:.3f} m, closure precision "
+          f"< {args.min_precision:g} or recall < {args.min_recall_fraction:g} x the nominal's): {where}")
     for key in ("parquet", "table", "plot"):
         print(f"wrote {r.paths[key]}")
     return 0

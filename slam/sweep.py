@@ -25,8 +25,12 @@ Values are TOML literals separated by commas (``0.5,1,2`` or ``"euler","exact"``
 The nominal run of each seed is the base configuration with the axis left alone (for
 ``noise_scale`` and ``flight_fraction``, the value 1); it is run too if no value of the
 grid is the default. **The SLAM breaks** at a value where the median RMSE over the seeds
-is more than ``break_factor`` (default 2) times the nominal median RMSE. The plot marks the
-first such value on each side of the nominal, walking away from it along the axis (in the
+is more than ``break_factor`` (default 2) times the nominal median RMSE, or where its pose
+cells close loops wrongly or miss them (docs/design.md#pose-cell-metrics): the median
+closure precision under ``min_precision`` (default 0.8), or the median closure recall under
+``min_recall_fraction`` (default 1/2) of the nominal's. The table's ``broken_by`` names
+which criteria a value broke ("rmse", "precision", "recall"). The plot marks the first
+broken value on each side of the nominal, walking away from it along the axis (in the
 order given, for values that are not numbers).
 """
 
@@ -49,7 +53,7 @@ from .errors import InputError
 from .runs import RunFunction, normalise_params, ratslam_config, run_many, simulation_config
 from .runstore import RunStore, record_energy_j, run_id
 
-__all__ = ["Axis", "parse_axis", "parse_values", "sweep_params", "summarise", "find_breaks", "plot_sweep",
+__all__ = ["Axis", "parse_axis", "parse_values", "sweep_params", "summarise", "broken_by", "find_breaks", "plot_sweep",
            "SweepResult", "run_sweep", "DATASET_AXES", "POSE_CELL_COLUMNS"]
 
 DATASET_AXES = ("noise_scale", "flight_fraction")
@@ -221,9 +225,33 @@ def _numbers(recs: list[dict], key: str) -> list[float]:
     return [r["metrics"][key] for r in recs if isinstance(r["metrics"].get(key), (int, float))]
 
 
+def broken_by(row: Mapping[str, Any], nominal: Mapping[str, Any], break_factor: float = 2.0,
+              min_precision: float = 0.8, min_recall_fraction: float = 0.5) -> list[str]:
+    """The break criteria (module docstring) a sweep value's ``row`` meets against the
+    ``nominal`` row: "rmse" (median RMSE above break_factor x the nominal's; a value whose
+    runs all fell silent has an infinite RMSE), "precision" (median closure precision below
+    min_precision, where the value's runs closed loops) and "recall" (median closure recall
+    below min_recall_fraction x the nominal's, where the nominal's is a positive number)."""
+    def number(r: Mapping[str, Any], key: str) -> float:
+        v = r.get(key)
+        return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan
+
+    out = []
+    threshold = break_factor * number(nominal, "rmse_median_m")
+    if math.isfinite(threshold) and number(row, "rmse_median_m") > threshold:
+        out.append("rmse")
+    if number(row, "closure_precision_median") < min_precision:   # NaN (no closure) compares False
+        out.append("precision")
+    recall0 = number(nominal, "closure_recall_median")
+    if recall0 > 0 and not number(row, "closure_recall_median") >= min_recall_fraction * recall0:
+        out.append("recall")
+    return out
+
+
 def summarise(axis: Axis, grid, nominal_runs, store: RunStore, profiles: Sequence[str] = ("memristive-paper",),
-              break_factor: float = 2.0):
-    """The per-value table of a sweep (a pandas DataFrame), with ``broken`` per value."""
+              break_factor: float = 2.0, min_precision: float = 0.8, min_recall_fraction: float = 0.5):
+    """The per-value table of a sweep (a pandas DataFrame), with ``broken`` and ``broken_by``
+    (:func:`broken_by`) per value."""
     import pandas as pd
 
     profs = {name: load_profile(name) for name in profiles}
@@ -265,10 +293,13 @@ def summarise(axis: Axis, grid, nominal_runs, store: RunStore, profiles: Sequenc
         rows.append(row)
     threshold = break_factor * nominal["rmse_median_m"]
     for row in rows:
-        row["broken"] = bool(row["rmse_median_m"] > threshold) if math.isfinite(threshold) else False
+        reasons = broken_by(row, nominal, break_factor, min_precision, min_recall_fraction)
+        row["broken"], row["broken_by"] = bool(reasons), ",".join(reasons)
     table = pd.DataFrame(rows)
     table.attrs.update(nominal_rmse_median_m=nominal["rmse_median_m"], threshold_m=threshold,
-                       break_factor=break_factor)
+                       break_factor=break_factor, min_precision=min_precision,
+                       min_recall_fraction=min_recall_fraction,
+                       nominal_closure_recall_median=nominal.get("closure_recall_median", math.nan))
     return table, nominal
 
 
@@ -387,10 +418,14 @@ class SweepResult:
 def run_sweep(axis: str, values, seeds: int, trajectory: str, out, workers: int | None = None,
               scheduler: str | None = None, seed0: int = 0, config: Mapping[str, Any] | None = None,
               profiles: Sequence[str] = ("memristive-paper",), break_factor: float = 2.0, progress: bool = True,
-              run: RunFunction | None = None, connect_timeout_s: float = 10.0) -> SweepResult:
+              run: RunFunction | None = None, connect_timeout_s: float = 10.0, min_precision: float = 0.8,
+              min_recall_fraction: float = 0.5) -> SweepResult:
     """A robustness sweep into folder ``out`` (resumable; see the module docstring)."""
     if not (isinstance(break_factor, (int, float)) and math.isfinite(break_factor) and break_factor > 1):
         raise InputError(f"--break-factor must be a number > 1, got {break_factor!r}")
+    for name, v in (("--min-precision", min_precision), ("--min-recall-fraction", min_recall_fraction)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v <= 1:
+            raise InputError(f"{name} must be a number in [0, 1], got {v!r}")
     profiles = list(profiles) or ["memristive-paper"]
     for name in profiles:
         load_profile(name)            # an unknown profile fails before any run
@@ -405,7 +440,8 @@ def run_sweep(axis: str, values, seeds: int, trajectory: str, out, workers: int 
                      desc=f"sweep {ax.name}", connect_timeout_s=connect_timeout_s)
         finally:
             parquet = store.write_parquet(profiles)
-        table, _ = summarise(ax, grid, nominal_runs, store, profiles, break_factor)
+        table, _ = summarise(ax, grid, nominal_runs, store, profiles, break_factor, min_precision,
+                             min_recall_fraction)
     default = _default_of(ax, nominal_runs[0])
     nominal_value = None if default is _NO_DEFAULT else _json_value(default)
     breaks = find_breaks(list(table["value"]), list(table["broken"]), nominal_value)

@@ -66,3 +66,51 @@ def test_the_table_has_closure_precision_and_recall(evaluate):
     assert cells[names.index("closure precision")] == "0.75" and cells[names.index("closure recall")] == "0.50"
     assert set(evaluate.KEEP) >= {"closure_precision", "closure_recall", "packet_error_p95_cells"}
     assert evaluate.mean_text([dict(base)], "closure_precision") == ""
+
+
+@pytest.fixture(scope="module")
+def ablate():
+    return load_benchmark("ablate_slam")
+
+
+def test_ablation_rungs_switch_off_what_they_name(ablate):
+    """benchmarks/ablate_slam.py's rungs reach the loop's configs: "views" keeps the view
+    heading and the bias filter and closes no loop (the match that closes one under the
+    default does not, the mechanism), "closures" keeps the closures and drops the two."""
+    from test_experience_map import _square_off_by_two_metres
+
+    from slam.run_config import RatSlamConfig
+
+    default = RatSlamConfig()
+    views, _ = ablate.evaluate_slam_configs("views")
+    assert views.ratslam == default.ratslam and views.experience_map.min_loop_length_m == ablate.NO_CLOSURE_M
+    closures, _ = ablate.evaluate_slam_configs("closures")
+    assert closures.experience_map == default.experience_map
+    assert closures.ratslam.heading_gain == 0.0 and closures.ratslam.gyro_bias_from_views is False
+    for cfg, closes in ((default, True), (closures, True), (views, False)):   # 18 m flown, then the match
+        em, r = _square_off_by_two_metres(cfg.experience_map)
+        assert r.experience_id == 0 and r.loop_closure is closes and em.loop_closures == int(closes)
+
+
+def test_ablation_table_takes_the_evaluation_and_the_flown_rungs(ablate):
+    """The four rungs of a flight: odometry and everything from the evaluation's rows (the same
+    seeds), views and closures from the rungs flown; "closures add" = everything - views;
+    a seed the evaluation lacks is left out of every rung, a run that ended in an error too."""
+    evaluation = [{"flight": "F", "seed": k, "silenced": False, "rmse_m": 1.0 + k, "odometry_rmse_m": 4.0 + k,
+                   "loop_closures": 3, "false_closures": 1, "closure_precision": 0.5} for k in (0, 1)]
+    evaluation.append({"flight": "F", "seed": 0, "silenced": True, "error": "silent"})
+    flown = {("F", "views", 0): {"rmse_m": 2.0, "loop_closures": 0, "false_closures": 0},
+             ("F", "views", 1): {"rmse_m": 4.0, "loop_closures": 0, "false_closures": 0},
+             ("F", "closures", 0): {"error": "silent"},
+             ("F", "closures", 1): {"rmse_m": 3.5, "loop_closures": 2, "false_closures": 0, "closure_precision": 1.0},
+             ("F", "views", 7): {"rmse_m": 99.0, "loop_closures": 0, "false_closures": 0}}
+    rows = ablate.summary("F", ablate.rung_rows("F", [0, 1, 7], evaluation, flown))
+    by = {r["rung"]: r for r in rows}
+    assert [r["rung"] for r in rows] == list(ablate.ORDER)
+    assert by["odometry"]["rmse_mean_m"] == 4.5 and by["odometry"]["seeds"] == 2
+    assert by["views"]["rmse_mean_m"] == 3.0 and by["views"]["rmse_worst_m"] == 4.0
+    assert by["closures"]["seeds"] == 1 and by["closures"]["closure_precision"] == 1.0
+    assert by["everything"]["rmse_mean_m"] == 1.5 and by["everything"]["false_closures"] == 1.0
+    text = ablate.table(rows)
+    line = next(s for s in text.splitlines() if s.startswith("| F |"))
+    assert "| 4.50 / 5.00 |" in line and "| 3.00 / 4.00 |" in line and "| -1.50 |" in line

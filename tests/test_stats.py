@@ -531,3 +531,26 @@ def test_sweep_and_stats_tables_have_the_pose_cell_metrics(tmp_path):
     run_stats("T3", 2, tmp_path / "s", workers=0, run=run, progress=False)
     df = pd.read_parquet(tmp_path / "s" / "runs.parquet")
     assert df["closure_precision"].tolist() == [1.0, 0.75] and df["closure_recall"].tolist() == [0.1, 0.2]
+
+
+def test_sweep_breaks_where_closures_turn_false_or_are_lost():
+    """broken_by: each criterion alone breaks a value, and its ablation (the same row with
+    that metric back at the nominal's) does not; a value without closures has no precision
+    to break, but its recall (0) breaks against a nominal that recalled."""
+    from slam.sweep import broken_by
+
+    nominal = {"rmse_median_m": 1.0, "closure_precision_median": 1.0, "closure_recall_median": 0.8}
+    assert broken_by(dict(nominal), nominal) == []
+    assert broken_by(dict(nominal, rmse_median_m=2.01), nominal) == ["rmse"]
+    assert broken_by(dict(nominal, rmse_median_m=1.6), nominal, break_factor=1.5) == ["rmse"]
+    assert broken_by(dict(nominal, rmse_median_m=1.4), nominal, break_factor=1.5) == []
+    assert broken_by(dict(nominal, rmse_median_m=math.inf), nominal) == ["rmse"]        # all silent
+    assert broken_by(dict(nominal, closure_precision_median=0.79), nominal) == ["precision"]
+    assert broken_by(dict(nominal, closure_precision_median=0.8), nominal) == []
+    assert broken_by(dict(nominal, closure_recall_median=0.39), nominal) == ["recall"]
+    assert broken_by(dict(nominal, closure_recall_median=0.4), nominal) == []
+    no_closure = dict(nominal, closure_precision_median=math.nan, closure_recall_median=0.0)
+    assert broken_by(no_closure, nominal) == ["recall"]
+    # a flight without true revisits (nominal recall NaN or 0) cannot break on recall
+    assert broken_by(no_closure, dict(nominal, closure_recall_median=math.nan)) == []
+    assert broken_by(dict(nominal, rmse_median_m=3.0, closure_precision_median=0.5), nominal) == ["rmse", "precision"]
