@@ -20,7 +20,10 @@ Non-ideal devices: optional quantisation to L conductance levels, seeded lognorm
 device-to-device variability (median-preserving, clipped to [G_min, G_max]) and
 stuck-at-G_max / stuck-at-G_min faults. Variability and faults are applied to every device
 of every driven word-line segment (the empty cells are materialised then, since their
-pairs no longer cancel); the ideal mapping stores only the programmed cells.
+pairs no longer cancel); the ideal mapping stores only the programmed cells. Wire
+resistance (IR drop, docs/devices.md#wire-resistance) is held the same way: the read of
+every stored device is G / (1 + w), its first-order share of the tile's wires
+(:mod:`hwsim.wire`), while ``gp_s`` and ``gm_s`` stay the devices as programmed.
 
 References
 ----------
@@ -42,6 +45,7 @@ from numpy.typing import ArrayLike, NDArray
 from .errors import ParameterError, StimulusError
 from .kernels import ReadArrays, crossbar_read
 from .params import MemristorParams, check_float_array
+from .wire import cell_columns, device_columns, effective_conductance
 
 __all__ = [
     "CrossbarConfig",
@@ -201,6 +205,8 @@ def wraparound_weight_matrix_reference(grid_shape: Sequence[int], kernel: ArrayL
 MAX_TILE_SIDE = 4096
 #: input guard: the largest lognormal device-to-device spread; measured devices show 0.1 to 1
 MAX_SIGMA = 5.0
+#: input guard: the largest wire resistance per cell (ohm); nanoscale Cu lines show 1 to 10
+MAX_WIRE_OHM = 100.0
 
 
 @dataclass(frozen=True)
@@ -222,6 +228,11 @@ class CrossbarConfig:
     read_flux_v_s : flux a read adds to every device of a driven row (V_read x t_pulse, V s,
         0..1); 0 (default): reads leave the devices as programmed; the memristive-paper
         profile's read is 1e-4 V s (docs/design.md#read-disturb-in-the-loop).
+    wire_ohm_per_cell : resistance of one device's segment of a row or column wire (ohm,
+        0..100; a cell's G+ and G- are two devices, so a pair spans two row segments);
+        0 (default): ideal wires. Nanoscale Cu lines: about 1-10 ohm per cell
+        (docs/devices.md#wire-resistance). The read then sees G / (1 + w) per device
+        (:mod:`hwsim.wire`); not modelled together with ``read_flux_v_s``.
     """
 
     tile_rows: int = 64
@@ -233,6 +244,7 @@ class CrossbarConfig:
     seed: int = 0
     w_scale: float = 0.0
     read_flux_v_s: float = 0.0
+    wire_ohm_per_cell: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("tile_rows", "tile_cols", "levels", "seed"):
@@ -246,7 +258,7 @@ class CrossbarConfig:
             raise ParameterError(f"CrossbarConfig.levels: need 0 (analog) or 2..2^32, got {self.levels}")
         if self.seed < 0:
             raise ParameterError(f"CrossbarConfig.seed: must be >= 0, got {self.seed}")
-        for name in ("sigma", "stuck_on_rate", "stuck_off_rate", "w_scale", "read_flux_v_s"):
+        for name in ("sigma", "stuck_on_rate", "stuck_off_rate", "w_scale", "read_flux_v_s", "wire_ohm_per_cell"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise ParameterError(f"CrossbarConfig.{name}: must be a finite number >= 0, got {v!r}")
@@ -256,6 +268,12 @@ class CrossbarConfig:
         if self.read_flux_v_s > 1.0:
             raise ParameterError(f"CrossbarConfig.read_flux_v_s: at most 1 V s per read (1 V for 1 s), got "
                                  f"{self.read_flux_v_s!r}")
+        if self.wire_ohm_per_cell > MAX_WIRE_OHM:
+            raise ParameterError(f"CrossbarConfig.wire_ohm_per_cell: at most {MAX_WIRE_OHM:g} ohm per cell, got "
+                                 f"{self.wire_ohm_per_cell!r}")
+        if self.wire_ohm_per_cell > 0 and self.read_flux_v_s > 0:
+            raise ParameterError(f"CrossbarConfig.wire_ohm_per_cell: {self.wire_ohm_per_cell!r} with read_flux_v_s > 0 "
+                                 "is not modelled (the IR drop is computed once, from the programmed devices)")
         if self.w_scale > 1e30:
             raise ParameterError(f"CrossbarConfig.w_scale: must be <= 1e30, got {self.w_scale!r}")
         if self.stuck_on_rate + self.stuck_off_rate > 1:
@@ -268,9 +286,11 @@ class CrossbarConfig:
 
     @property
     def varied(self) -> bool:
-        """Devices drawn per device (variability or faults): every cell of a driven segment
+        """Devices that differ per device (variability, faults, or wire resistance, under
+        which a device's current depends on where it sits): every cell of a driven segment
         is then stored, the empty ones too, whose G_min pairs no longer cancel."""
-        return self.sigma != 0 or self.stuck_on_rate != 0 or self.stuck_off_rate != 0
+        return (self.sigma != 0 or self.stuck_on_rate != 0 or self.stuck_off_rate != 0
+                or self.wire_ohm_per_cell != 0)
 
 
 @dataclass(frozen=True)
@@ -456,11 +476,45 @@ class Crossbar:
                 fault[on], fault[off] = FAULT_STUCK_ON, FAULT_STUCK_OFF
         self.indptr, self.indices = indptr, indices
         self.gp_s, self.gm_s = gp, gm
-        self.gdiff_s = gp - gm
+        gp_read, gm_read = self._wire_conductances() if cfg.wire_ohm_per_cell > 0 else (gp, gm)
+        self.gdiff_s = gp_read - gm_read
 
         self.wraparound_gdiff_s = None
-        self._finish(np.add.reduceat(gp + gm, seg_start) if seg_start.size else np.zeros(0), seg_len, pair_ncols)
+        self._finish(np.add.reduceat(gp_read + gm_read, seg_start) if seg_start.size else np.zeros(0), seg_len,
+                     pair_ncols)
         return self
+
+    def _wire_conductances(self, chunk_cells: int = 1 << 21) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(G+, G-) each stored device delivers through the wires: G / (1 + w) of
+        :func:`hwsim.wire.effective_conductance` on its tile (docs/devices.md#wire-resistance).
+
+        Every tile is a full R x C array whose sense nodes sit below its last row; its cells
+        not stored are programmed G_min pairs (they load the wires), its positions beyond
+        the matrix hold no device. Tiles are taken in chunks of about ``chunk_cells`` cells.
+        """
+        R, C = self.config.tile_rows, self.config.tile_cols
+        r_ohm = float(self.config.wire_ohm_per_cell)
+        cell_row = np.repeat(np.arange(self.n_in, dtype=np.int64), np.diff(self.indptr))
+        cell_col = self.indices.astype(np.int64)
+        tile_keys = self.tiles[:, 0] * self.n_tile_cols + self.tiles[:, 1]
+        cell_tile = np.searchsorted(tile_keys, (cell_row // R) * self.n_tile_cols + cell_col // C)
+        local_r, local_c = cell_row % R, cell_col % C
+        gp_out, gm_out = np.empty_like(self.gp_s), np.empty_like(self.gm_s)
+        ii, jj = np.arange(R)[:, None], np.arange(C)[None, :]
+        step = max(1, chunk_cells // (R * C))
+        for t0 in range(0, self.n_tiles, step):
+            t1 = min(t0 + step, self.n_tiles)
+            tr, tc = self.tiles[t0:t1, 0], self.tiles[t0:t1, 1]
+            present = (((tr[:, None, None] * R + ii) < self.n_in)
+                       & ((tc[:, None, None] * C + jj) < self.n_out))
+            gp = np.where(present, self.g_min_s, 0.0)
+            gm = gp.copy()
+            sel = (cell_tile >= t0) & (cell_tile < t1)
+            at = (cell_tile[sel] - t0, local_r[sel], local_c[sel])
+            gp[at], gm[at] = self.gp_s[sel], self.gm_s[sel]
+            gp_eff, gm_eff = cell_columns(effective_conductance(device_columns(gp, gm), r_ohm))
+            gp_out[sel], gm_out[sel] = gp_eff[at], gm_eff[at]
+        return gp_out, gm_out
 
     @classmethod
     def from_wraparound(cls, grid_shape: Sequence[int], kernel: ArrayLike, config: CrossbarConfig | None = None,

@@ -57,11 +57,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import __version__
+from .crossbar import MAX_WIRE_OHM
 from .errors import ParameterError, StimulusError
 from .params import MemristorParams, NeuronParams, check_field, check_number
 from .spice import SpiceOptions, fmt, library_text, neuron_params_text, options_text
 
-__all__ = ["TileDrive", "check_text", "check_conductances", "auto_gain", "tile_options", "tile_deck"]
+__all__ = ["TileDrive", "check_text", "check_conductances", "check_wire", "auto_gain", "tile_options", "tile_deck"]
 
 _MAX_TEXT = 200
 
@@ -180,13 +181,49 @@ def tile_options(neuron: NeuronParams | None = None, dt_s: float = 1e-3, lte_flo
     return SpiceOptions(**base)
 
 
+def check_wire(wire_ohm: float) -> float:
+    """Wire resistance per cell (ohm), a finite number in 0..100 (:data:`hwsim.crossbar.MAX_WIRE_OHM`)."""
+    return check_number(wire_ohm, "wire_ohm", minimum=0.0, maximum=MAX_WIRE_OHM)
+
+
+def _crossbar_lines(gp: NDArray, gm: NDArray, m: MemristorParams, wire: float) -> list[str]:
+    """The devices, and with ``wire`` > 0 ohm the wire segments (the layout of
+    :mod:`hwsim.wire`: device column 2j holds G+ of cell j, 2j + 1 its G-; row i's driver
+    before device column 0, every column line's sense node below the last row)."""
+    n_rows, n_cols = gp.shape
+    lines = ["* crossbar: G+ to the positive column line, G- to the negative one"]
+    if wire > 0:
+        lines.append(f"* wires: {fmt(wire)} ohm per device segment of a row or column line")
+    for i in range(n_rows):
+        for j in range(n_cols):
+            for tag, g, p in (("p", gp[i, j], 2 * j), ("m", gm[i, j], 2 * j + 1)):
+                m0 = min(max(1.0 / g, m.r_on_ohm), m.r_off_ohm)
+                row_node, col_node = (f"a{i}_{p}", f"b{tag}{j}_{i}") if wire > 0 else (f"r{i}", f"c{tag}{j}")
+                lines.append(f"X{tag}{i}_{j} {row_node} {col_node} hp_memristor_x r_on={fmt(m.r_on_ohm)} "
+                             f"r_off={fmt(m.r_off_ohm)} m0={fmt(m0)} mu_v={fmt(m.mu_v_m2_per_v_s)} "
+                             f"d={fmt(m.d_m)} phi0=0.0")
+    if wire > 0:
+        for i in range(n_rows):  # row wire: driver, then one segment per device column
+            lines += [f"Rw{i}_{p} {f'a{i}_{p - 1}' if p else f'r{i}'} a{i}_{p} {fmt(wire)}" for p in range(2 * n_cols)]
+        for j in range(n_cols):  # column lines: one segment per row, the last into the sense node
+            for tag in ("p", "m"):
+                lines += [f"Rc{tag}{j}_{i} b{tag}{j}_{i} {f'b{tag}{j}_{i + 1}' if i + 1 < n_rows else f'c{tag}{j}'} "
+                          f"{fmt(wire)}" for i in range(n_rows)]
+    return lines
+
+
 def tile_deck(gp_s: ArrayLike, gm_s: ArrayLike, times_s: ArrayLike, rows: ArrayLike, *, duration_s: float,
               drive: TileDrive | None = None, neuron: NeuronParams | None = None,
               memristor: MemristorParams | None = None, options: SpiceOptions | None = None,
-              title: str = "", header: dict[str, Any] | None = None) -> str:
-    """A self-contained ngspice deck of one tile driven by the spikes (``times_s``, ``rows``)."""
+              title: str = "", header: dict[str, Any] | None = None, wire_ohm: float = 0.0) -> str:
+    """A self-contained ngspice deck of one tile driven by the spikes (``times_s``, ``rows``).
+
+    ``wire_ohm`` (ohm per device segment, 0..100; 0: ideal wires, the deck without wire
+    resistors) puts the row and column wires in as resistors (docs/devices.md#wire-resistance).
+    """
     m = memristor if memristor is not None else MemristorParams()
     gp, gm = check_conductances(gp_s, gm_s, m)
+    wire = check_wire(wire_ohm)
     d = drive if drive is not None else TileDrive()
     n = neuron if neuron is not None else NeuronParams(dt_s=d.dt_s)
     o = options if options is not None else tile_options(n, d.dt_s)
@@ -216,6 +253,8 @@ def tile_deck(gp_s: ArrayLike, gm_s: ArrayLike, times_s: ArrayLike, rows: ArrayL
     if title:
         out.append(f"* title: {title}")
     params = {"rows": n_rows, "cols": n_cols, "duration_s": float(duration_s), "n_spikes": int(t.size)}
+    if wire > 0:
+        params["wire_ohm_per_cell"] = wire
     params.update(header or {})
     for key, value in params.items():
         out.append(f"* {key}: {value}")
@@ -228,14 +267,7 @@ def tile_deck(gp_s: ArrayLike, gm_s: ArrayLike, times_s: ArrayLike, rows: ArrayL
     lines = ["* row drivers"]
     for i in range(n_rows):
         lines.append(f"Vr{i} r{i} 0 {_pulse_pwl(t[r == i], d.t_pulse_s, d.v_read_v, o.edge_s)}")
-    lines.append("* crossbar: G+ to the positive column line, G- to the negative one")
-    for i in range(n_rows):
-        for j in range(n_cols):
-            for tag, g in (("p", gp[i, j]), ("m", gm[i, j])):
-                m0 = min(max(1.0 / g, m.r_on_ohm), m.r_off_ohm)
-                lines.append(f"X{tag}{i}_{j} r{i} c{tag}{j} hp_memristor_x r_on={fmt(m.r_on_ohm)} "
-                             f"r_off={fmt(m.r_off_ohm)} m0={fmt(m0)} mu_v={fmt(m.mu_v_m2_per_v_s)} "
-                             f"d={fmt(m.d_m)} phi0=0.0")
+    lines += _crossbar_lines(gp, gm, m, wire)
     lines.append("* sensing and neurons")
     for j in range(n_cols):
         lines.append(f"Vsp{j} cp{j} 0 DC 0")

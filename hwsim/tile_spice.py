@@ -13,9 +13,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .neuron import StepEnergy
+from .errors import ParameterError
 from .params import MemristorParams, NeuronParams, check_integer
 from .spice import SpiceOptions, detect_resets, run_deck
-from .tile_deck import TileDrive, tile_deck, tile_options
+from .tile_deck import TileDrive, check_wire, tile_deck, tile_options
 from .tile_twin import TileResult
 
 __all__ = ["charge_at", "simulate_tile_spice"]
@@ -32,14 +33,17 @@ def charge_at(t_s: NDArray, i_a: NDArray, at_s: NDArray) -> NDArray[np.float64]:
     from scipy.interpolate import PchipInterpolator
 
     keep = np.concatenate(([True], np.diff(t_s) > 0))  # ngspice may repeat a time point
-    q = PchipInterpolator(t_s[keep], i_a[keep], extrapolate=True).antiderivative()
+    # scipy's slope mean overflows to inf where a secant is subnormal, then takes 1/inf = 0,
+    # the flat slope it means: no warning for that
+    with np.errstate(over="ignore"):
+        q = PchipInterpolator(t_s[keep], i_a[keep], extrapolate=True).antiderivative()
     return q(at_s) - q(t_s[0])
 
 
 def simulate_tile_spice(gp_s: ArrayLike, gm_s: ArrayLike, counts: ArrayLike, *, drive: TileDrive | None = None,
                         neuron: NeuronParams | None = None, memristor: MemristorParams | None = None,
                         options: SpiceOptions | None = None, stats: dict[str, float] | None = None,
-                        columns_per_deck: int | None = None) -> TileResult:
+                        columns_per_deck: int | None = None, wire_ohm: float = 0.0) -> TileResult:
     """The same tile in ngspice; energies integrated from element voltages and currents.
 
     ``columns_per_deck`` (None: the whole tile in one deck, the deck ``hwsim netlist``
@@ -52,6 +56,9 @@ def simulate_tile_spice(gp_s: ArrayLike, gm_s: ArrayLike, counts: ArrayLike, *, 
     every device in its deck (docs/design.md#tile-decks-by-columns): split by columns, a
     reset costs only its own column's devices. ``stats``, when given, receives ngspice's
     account of the run (see :func:`hwsim.spice.run_deck`), summed over the decks.
+    ``wire_ohm`` (ohm per device segment, 0..100) puts the wires in as resistors
+    (docs/devices.md#wire-resistance); the columns are then coupled through the rows, and a
+    ``columns_per_deck`` narrower than the tile is refused.
     """
     m = memristor if memristor is not None else MemristorParams()
     d = drive if drive is not None else TileDrive()
@@ -62,10 +69,14 @@ def simulate_tile_spice(gp_s: ArrayLike, gm_s: ArrayLike, counts: ArrayLike, *, 
     c = np.asarray(counts)
     n_cols = gp.shape[1]
     width = n_cols if columns_per_deck is None else check_integer(columns_per_deck, "columns_per_deck", minimum=1)
+    wire = check_wire(wire_ohm)
+    if wire > 0 and width < n_cols:
+        raise ParameterError(f"columns_per_deck: {width} of {n_cols} columns with wire_ohm = {wire:g}: the wires "
+                             "couple the columns through the rows, the tile runs as one deck")
     parts = []
     for j0 in range(0, n_cols, width):
         part_stats: dict[str, float] = {}
-        parts.append(_simulate_columns(gp[:, j0:j0 + width], gm[:, j0:j0 + width], c, d, n, m, o, part_stats))
+        parts.append(_simulate_columns(gp[:, j0:j0 + width], gm[:, j0:j0 + width], c, d, n, m, o, part_stats, wire))
         if stats is not None:
             for key, value in part_stats.items():
                 stats[key] = stats.get(key, 0.0) + value
@@ -78,14 +89,14 @@ def simulate_tile_spice(gp_s: ArrayLike, gm_s: ArrayLike, counts: ArrayLike, *, 
 
 
 def _simulate_columns(gp: NDArray, gm: NDArray, c: NDArray, d: TileDrive, n: NeuronParams, m: MemristorParams,
-                      o: SpiceOptions, stats: dict[str, float]) -> TileResult:
+                      o: SpiceOptions, stats: dict[str, float], wire: float = 0.0) -> TileResult:
     """One deck of the tile's columns ``gp.shape[1]``, all rows driven by the counts ``c``."""
     k, r = np.nonzero(c)
     order = np.argsort(k, kind="stable")
     n_steps, n_rows = c.shape
     n_cols = gp.shape[1]
     deck = tile_deck(gp, gm, k[order] * d.dt_s, r[order], duration_s=n_steps * d.dt_s, drive=d,
-                     neuron=n, memristor=m, options=o)
+                     neuron=n, memristor=m, options=o, wire_ohm=wire)
     vec = run_deck(deck, stats=stats)
     t = vec["time"]
     if t[0] > 0:  # ngspice's first saved point is just after t = 0

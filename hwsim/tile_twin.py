@@ -22,9 +22,10 @@ from numpy.typing import ArrayLike, NDArray
 from .errors import ParameterError, StimulusError
 from .neuron import MLIFPopulation, StepEnergy
 from .params import MemristorParams, NeuronParams
-from .tile_deck import TileDrive, check_conductances
+from .tile_deck import TileDrive, check_conductances, check_wire
+from .wire import cell_columns, device_columns, neglected_bound_a, wire_load
 
-__all__ = ["TileResult", "read_charge_c", "simulate_tile_behavioural"]
+__all__ = ["TileResult", "read_charge_c", "memristance_ohm", "simulate_tile_behavioural"]
 
 
 @dataclass(frozen=True)
@@ -37,6 +38,10 @@ class TileResult:
     spike_times_s: list[NDArray[np.float64]]
     read_j: float
     neuron: StepEnergy
+    #: with wire resistance, the behavioural tile's bound on what its IR-drop model neglects,
+    #: per step and column (A, like ``column_current_a``; :func:`hwsim.wire.neglected_bound_a`
+    #: and the freezing of the wires' load over a sub-step); None otherwise
+    wire_bound_a: NDArray[np.float64] | None = None
 
     @property
     def total_j(self) -> float:
@@ -57,21 +62,65 @@ def read_charge_c(phi_v_s: NDArray, m0_ohm: NDArray, memristor: MemristorParams)
     return (m - m0) / k + np.maximum(phi - phi_c, 0.0) / r_on  # eq. (6), then the R_ON branch
 
 
+def memristance_ohm(phi_v_s: NDArray, m0_ohm: NDArray, memristor: MemristorParams) -> NDArray[np.float64]:
+    """M after flux ``phi_v_s`` from M(0) = ``m0_ohm``: eq. (11), held at R_ON."""
+    return np.sqrt(np.maximum(2.0 * memristor.k_ohm_per_c * phi_v_s + m0_ohm**2, memristor.r_on_ohm**2))  # eq. (11)
+
+
+def _wired_step(phi: NDArray, m0: NDArray, active: NDArray, dphi_sub: NDArray, m: MemristorParams, wire: float,
+                v_read_v: float) -> tuple[NDArray, NDArray, float]:
+    """One step of the tile with wire resistance (docs/devices.md#wire-resistance), ``phi``
+    (2, rows, cols) updated in place: each sub-step, a device of a driven row takes the flux
+    dphi / (1 + w) with w = r L G of the whole tile at the sub-step's start (the G / (1 + w)
+    of the crossbar), and its charge from the closed form. Returns the column charges per
+    sub-step, the bound per column on the sub-steps' mean current (A) and the read energy."""
+    substeps, n_cols = dphi_sub.size, phi.shape[2]
+    q_sub = np.zeros((substeps, n_cols))
+    bound_q = np.zeros(n_cols)
+    v_row = np.zeros(phi.shape[1])
+    v_row[active] = v_read_v
+    read_j = 0.0
+    g = device_columns(*(1.0 / memristance_ohm(phi, m0, m)))
+    for s_, dphi in enumerate(dphi_sub):
+        if dphi == 0:
+            continue
+        w0 = wire_load(g, wire)
+        ph = phi[:, active]
+        q_prev = read_charge_c(ph, m0[:, active], m)
+        scale = np.stack(cell_columns(1.0 / (1.0 + w0[active])))   # (2, n_active, cols)
+        phi[:, active] = ph + dphi * scale
+        q = read_charge_c(phi[:, active], m0[:, active], m) - q_prev
+        q_sub[s_] = q[0].sum(axis=0) - q[1].sum(axis=0)
+        read_j += v_read_v * float(q.sum())
+        g = device_columns(*(1.0 / memristance_ohm(phi, m0, m)))   # G grows under reads: g >= the sub-step's
+        w1 = wire_load(g, wire)
+        freeze = (g * v_row[:, None] * (1.0 / (1.0 + w0) - 1.0 / (1.0 + w1))).sum(axis=0)
+        b = neglected_bound_a(g, wire, v_row) + freeze
+        bound_q += (b[0::2] + b[1::2]) * (dphi / v_read_v)
+    return q_sub, bound_q, read_j
+
+
 def simulate_tile_behavioural(gp_s: ArrayLike, gm_s: ArrayLike, counts: ArrayLike, *,
                               drive: TileDrive | None = None, neuron: NeuronParams | None = None,
                               memristor: MemristorParams | None = None, read_disturb: bool = True,
-                              substeps: int = 10) -> TileResult:
+                              substeps: int = 10, wire_ohm: float = 0.0) -> TileResult:
     """The behavioural tile: ``counts`` (steps x rows) spikes on the step grid.
 
     Each step is integrated in ``substeps`` parts, each with the exact charge the cells
     deliver in it: read disturb makes the column current grow during a pulse, and a
-    neuron fed the step's mean current would fire up to ~0.1 ms late.
+    neuron fed the step's mean current would fire up to ~0.1 ms late. ``wire_ohm`` (ohm
+    per device segment, 0..100): the IR-drop model of the crossbar (:mod:`hwsim.wire`),
+    G / (1 + w) from the devices' conductances at each sub-step's start (read disturb on);
+    the result then carries the model's bound (:attr:`TileResult.wire_bound_a`).
     """
     m = memristor if memristor is not None else MemristorParams()
     gp, gm = check_conductances(gp_s, gm_s, m)
+    wire = check_wire(wire_ohm)
     d = drive if drive is not None else TileDrive()
     if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
         raise ParameterError(f"substeps must be an integer >= 1, got {substeps!r}")
+    if wire > 0 and not read_disturb:
+        raise ParameterError("wire_ohm: the behavioural tile with wires tracks read disturb (read_disturb=True)")
     h = d.dt_s / substeps
     n = dataclasses.replace(neuron if neuron is not None else NeuronParams(), dt_s=h)
     c = np.asarray(counts)
@@ -87,6 +136,7 @@ def simulate_tile_behavioural(gp_s: ArrayLike, gm_s: ArrayLike, counts: ArrayLik
     pop = MLIFPopulation(gp.shape[1], n, m, method="exact", backend="numpy")
     n_steps, n_cols = c.shape[0], gp.shape[1]
     i_col = np.zeros((n_steps, n_cols))
+    bound = np.zeros((n_steps, n_cols)) if wire > 0 else None
     read_j = 0.0
     spikes: list[list[float]] = [[] for _ in range(n_cols)]
     log: list = []
@@ -94,7 +144,12 @@ def simulate_tile_behavioural(gp_s: ArrayLike, gm_s: ArrayLike, counts: ArrayLik
     for k in range(n_steps):
         active = np.flatnonzero(c[k])
         q_sub = np.zeros((substeps, n_cols))
-        if active.size:
+        if active.size and wire > 0:
+            q_sub, bound_q, e_j = _wired_step(phi, m0, active, dphi_sub, m, wire, d.v_read_v)
+            read_j += e_j
+            bound[k] = bound_q / d.t_pulse_s
+            i_col[k] = q_sub.sum(axis=0) / d.t_pulse_s
+        elif active.size:
             ph = phi[:, active]
             m0a = m0[:, active]
             q_prev = read_charge_c(ph, m0a, m) if read_disturb else None
@@ -120,4 +175,4 @@ def simulate_tile_behavioural(gp_s: ArrayLike, gm_s: ArrayLike, counts: ArrayLik
             for j, off in log:
                 spikes[j].append(k * d.dt_s + s_ * h + off)
     return TileResult(column_current_a=i_col, spike_times_s=[np.asarray(sp_) for sp_ in spikes],
-                      read_j=read_j, neuron=pop.energy_total)
+                      read_j=read_j, neuron=pop.energy_total, wire_bound_a=bound)

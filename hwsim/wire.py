@@ -1,0 +1,89 @@
+"""Wire resistance (IR drop) of a crossbar tile: the first-order static model and its bound.
+
+Layout (the deck of :func:`hwsim.tile_deck.tile_deck`): a tile of R rows x C cells has
+P = 2C device columns, the G+ device of cell j at device column 2j and its G- device at
+2j + 1. Row i's driver sits before device column 0; device column p is reached through
+p + 1 row segments. Every device column ends in its sense node (virtual ground) below row
+R - 1, so the device of row i reaches it through R - i column segments. Each segment is
+``r`` ohm (:attr:`hwsim.crossbar.CrossbarConfig.wire_ohm_per_cell`).
+
+By Kirchhoff's current law the current in a row segment is the sum of the device currents
+downstream of it, and the current in a column segment the sum of the device currents above
+it; so with device voltages u (row node minus column node) and driver voltages u0 (V_read on
+a driven row, 0 on the others, the same for every device of a row), exactly
+
+    u = u0 - r L (G o u),     (L x)_(i,p) = sum_p' (min(p, p') + 1) x_(i,p') + sum_i' (R - max(i, i')) x_(i',p),
+
+L counting the segments two devices share (docs/devices.md#wire-resistance). To first
+order u1 = u0 - r L (G o u0), and the column current of line p, sum_i G_ip u1_ip, is by the
+symmetry of L the same as that of devices of conductance G (1 - w), w = r L G (L applied to
+the conductances themselves), for ANY set of driven rows. The model stores
+G_eff = G / (1 + w) (the same to first order, and positive for any r: the equivalent series
+resistance w / G is r (p + 1 + R - i) from the device's own current plus the share of the
+currents of the devices on its wires). What it neglects is the remainder
+r^2 L G o (L (G o u)): with |u| <= V_read (every node lies between 0 and V_read) it is
+bounded by :func:`neglected_bound_a`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["device_columns", "cell_columns", "share_apply", "wire_load", "effective_conductance",
+           "neglected_bound_a"]
+
+
+def device_columns(gp_s: ArrayLike, gm_s: ArrayLike) -> NDArray[np.float64]:
+    """(..., R, 2C) device conductances from (..., R, C) G+ and G-: G+ of cell j at 2j, G- at 2j + 1."""
+    gp = np.asarray(gp_s, dtype=np.float64)
+    gm = np.asarray(gm_s, dtype=np.float64)
+    g = np.empty(gp.shape[:-1] + (2 * gp.shape[-1],))
+    g[..., 0::2], g[..., 1::2] = gp, gm
+    return g
+
+
+def cell_columns(g: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The inverse of :func:`device_columns`: (G+, G-) of the device columns."""
+    return g[..., 0::2], g[..., 1::2]
+
+
+def share_apply(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """L x over the last two axes (rows, device columns): the segments each pair of devices
+    shares, weighting ``x``. Row wire: sum_{s <= p} sum_{p' >= s} x_p' (a suffix sum, then a
+    prefix sum); column line: sum_{s >= i} sum_{i' <= s} x_i' (a prefix sum, then a suffix sum)."""
+    row = np.cumsum(np.cumsum(x[..., ::-1], axis=-1)[..., ::-1], axis=-1)
+    col = np.cumsum(np.cumsum(x, axis=-2)[..., ::-1, :], axis=-2)[..., ::-1, :]
+    return row + col
+
+
+def wire_load(g: NDArray[np.float64], r_ohm: float) -> NDArray[np.float64]:
+    """w = r L G: each device's first-order fractional loss of current to the wires (1)."""
+    return r_ohm * share_apply(g)
+
+
+def effective_conductance(g: NDArray[np.float64], r_ohm: float) -> NDArray[np.float64]:
+    """G_eff = G / (1 + w), w = r L G (:func:`wire_load`); G itself when r is 0."""
+    if r_ohm == 0:
+        return np.array(g, dtype=np.float64)
+    return g / (1.0 + wire_load(g, r_ohm))
+
+
+def neglected_bound_a(g: NDArray[np.float64], r_ohm: float, v_row_v: ArrayLike) -> NDArray[np.float64]:
+    """Bound on |I_exact - I_model| of each device column (A) with row voltages ``v_row_v`` (R,).
+
+    Exactly u = u0 - rLGu gives u - u1 = (rLG)^2 u, with u1 the first-order voltages, whose
+    column currents are those of G (1 - w). |u| <= V (every node lies between the
+    drivers' 0 and V) and |u| <= |u0| + rLG|u| <= |u0| + V w, so
+    |sum_i G (u - u1)| <= sum_i G (rLG)^2 U with U = min(V, |u0| + V w). The stored
+    G / (1 + w) differs from G (1 - w) by G w^2 / (1 + w) per driven device.
+    """
+    v = np.abs(np.asarray(v_row_v, dtype=np.float64))
+    if r_ohm == 0 or not np.any(v):
+        return np.zeros(g.shape[-1])
+    v_max = float(v.max())
+    w = wire_load(g, r_ohm)
+    u_bound = np.minimum(v_max, v[:, None] + v_max * w)
+    second = r_ohm * share_apply(g * (r_ohm * share_apply(g * u_bound)))
+    series = v[:, None] * w**2 / (1.0 + w)
+    return (g * (second + series)).sum(axis=-2)
