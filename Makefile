@@ -12,7 +12,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.memslam-installed
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: demo test test-quick system venv brian2-venv figures report bench evaluate ablation rtl-synth measurements clean
+.PHONY: demo test test-quick system venv brian2-venv figures report bench evaluate ablation tolerance rtl-synth measurements clean
 
 system:
 	@missing=""; \
@@ -112,6 +112,12 @@ evaluate: venv
 # what each part of the Rat-SLAM buys per evaluation flight (after make evaluate): about 1 h on one core
 ablation: venv
 	$(PY) benchmarks/ablate_slam.py --evaluation reports/slam --out reports/slam/ablation
+
+# where the pose cells break: every non-ideality swept on closure-dependent flights (hours on 2 cores),
+# then the report's ablation and tolerance sections from the committed results
+tolerance: venv
+	$(PY) benchmarks/tolerance_sweeps.py --out reports/tolerance
+	$(PY) benchmarks/make_report.py --update-sections
 
 # docs/measurements.md from benchmarks/results/*.json
 measurements: venv

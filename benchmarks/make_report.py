@@ -446,6 +446,63 @@ def section_sweeps(folder: Path, figs: Path) -> list[str]:
     return out
 
 
+#: the sections made from results committed by their own commands (``make ablation``,
+#: ``make tolerance``), not by this pipeline: --update-sections writes them into REPORT.md
+ABLATION_MD = ROOT / "reports" / "slam" / "ablation" / "ablation.md"
+TOLERANCE_DIR = ROOT / "reports" / "tolerance"
+ABLATION_TITLE = "## What the memristive pose cells buy: an ablation per evaluation flight"
+TOLERANCE_TITLE = "## Where the pose cells break: device tolerance on closure-dependent flights"
+
+
+def _shown_path(path: Path) -> str:
+    """``path`` relative to the repository where it is inside it."""
+    return path.relative_to(ROOT).as_posix() if path.is_relative_to(ROOT) else str(path)
+
+
+def section_ablation(path: Path = ABLATION_MD) -> list[str]:
+    """The ablation table of benchmarks/ablate_slam.py (``make ablation``), as committed."""
+    out = [ABLATION_TITLE, "",
+           "Per evaluation flight (`make ablation`, `benchmarks/ablate_slam.py`): the odometry alone; with the "
+           "digital view heading corrections and gyroscope-bias filter but no loop closure; with the pose cells' "
+           "closures but no view heading; everything. Seeds 0-2 (laps and laps_hover: seed 0).", ""]
+    if not path.exists():
+        return out + [f"Not made yet: `{_shown_path(path)}` is missing.", ""]
+    return out + path.read_text(encoding="utf-8").splitlines() + [""]
+
+
+def section_tolerance(folder: Path = TOLERANCE_DIR) -> list[str]:
+    """The tolerance table of benchmarks/tolerance_sweeps.py (``make tolerance``) and its plots."""
+    out = [TOLERANCE_TITLE, "",
+           "Each non-ideality swept from the ideal device to the end of its physical range on flights whose "
+           "accuracy rests on loop closures (`make tolerance`, `benchmarks/tolerance_sweeps.py`; the flights and "
+           "the criteria: docs/devices.md#where-the-pose-cells-break). The T4 sweeps below stay as a control.", ""]
+    table = folder / "tolerance.md"
+    if not table.exists():
+        return out + [f"Not made yet: `{_shown_path(table)}` is missing.", ""]
+    out += table.read_text(encoding="utf-8").splitlines() + [""]
+    for png in sorted(folder.glob("*/sweep_*.png")):
+        rel = png.relative_to(folder.parent).as_posix()
+        out += [f"![{png.parent.name}: {png.stem.removeprefix('sweep_')}]({rel})", ""]
+    return out
+
+
+def update_sections(text: str, sections: Sequence[list[str]], before: str = "## Robustness sweeps") -> str:
+    """REPORT.md's ``text`` with each of ``sections`` (lines, the first its heading) in place of
+    the section of the same heading, or inserted before the section whose heading starts
+    with ``before`` (at the end if there is none)."""
+    lines = text.splitlines()
+    for sec in sections:
+        starts = [i for i, ln in enumerate(lines) if ln.startswith("## ")]
+        here = next((i for i in starts if lines[i] == sec[0]), None)
+        if here is not None:
+            end = next((i for i in starts if i > here), len(lines))
+            lines[here:end] = sec
+        else:
+            at = next((i for i in starts if lines[i].startswith(before)), len(lines))
+            lines[at:at] = sec
+    return "\n".join(lines) + "\n"
+
+
 def _bench_rows() -> list[list[Any]]:
     """Headline numbers of the committed benchmark results, each with its script and date."""
     rows = []
@@ -545,7 +602,8 @@ def build(args: argparse.Namespace) -> Path:
     with atomic_dir(args.out / "report", overwrite=True, kind="report") as figs:
         body = (section_device(dev, figs) + section_flights(flights, compare, figs, short)
                 + section_stats(stats, figs) + section_energy(energy, figs) + section_sanafe(sanafe, energy["T1"])
-                + section_sweeps(sweep, figs) + section_speed(flights, energy))
+                + section_ablation() + section_tolerance() + section_sweeps(sweep, figs)
+                + section_speed(flights, energy))
         log = ["## The commands", "", "| command | wall time | made |", "|---|---:|---|"]
         log += [f"| `{c}` | {'' if math.isnan(w) else f'{w:.0f} s'} | {what} |" for c, w, what in r.log]
         with open(figs / "commands.csv", "w", newline="") as fh:
@@ -565,7 +623,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--work", type=Path, default=None, help="work folder of the runs (resumable)")
     ap.add_argument("--short-s", type=float, default=None, help="cut every flight to its first S s (pipeline test)")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--update-sections", action="store_true",
+                    help="only rewrite the ablation and tolerance sections of OUT/REPORT.md from their committed "
+                         "results (make ablation, make tolerance); nothing is flown")
     args = ap.parse_args(argv)
+    if args.update_sections:
+        path = args.out / "REPORT.md"
+        if not path.exists():
+            print(f"make_report: {path}: no report to update (make report first)", file=sys.stderr)
+            return 1
+        atomic_write_text(path, update_sections(path.read_text(encoding="utf-8"),
+                                                [section_ablation(), section_tolerance()]))
+        print(f"wrote {path}")
+        return 0
     if args.runs < 2:
         ap.error(f"--runs must be at least 2 (the statistics need two), got {args.runs}")
     if args.short_s is not None and not 2.0 <= args.short_s:

@@ -60,7 +60,8 @@ DATASET_AXES = ("noise_scale", "flight_fraction")
 #: the pose-cell metrics a sweep's table gives as the median over a value's runs (``<key>_median``;
 #: NaN where no run has it, e.g. no closure or no hover; docs/design.md#pose-cell-metrics)
 POSE_CELL_COLUMNS = ("closure_precision", "closure_recall", "packet_error_median_cells", "packet_error_p95_cells",
-                     "packet_heading_error_p95_cells", "hover_drift_cells_per_min")
+                     "packet_heading_error_p95_cells", "hover_drift_cells_per_min", "false_closures",
+                     "split_frames", "silent_steps")
 _NO_DEFAULT = object()
 
 

@@ -26,7 +26,8 @@ FIGURES = ["fig2a.png", "fig2b.png", "fig4.png", "T1-trajectory.png", "T2-trajec
            "energy-breakdown.png", "sweep-noise_scale.png"]
 #: every section heading (the tables of each)
 SECTIONS = ["## Device", "## Flights", "### Table 3", "## Statistics", "### T3", "### T4", "## Energy and power",
-            "## The digital profile against SANA-FE", "## Robustness sweeps", "## Speed", "## The commands"]
+            "## The digital profile against SANA-FE", "## What the memristive pose cells buy",
+            "## Where the pose cells break", "## Robustness sweeps", "## Speed", "## The commands"]
 
 
 def _tables(md: str) -> list[list[str]]:
@@ -112,3 +113,21 @@ def test_a_failed_step_leaves_no_report(tmp_path, capsys, tiny_report):
     assert rc == 1
     assert err[-1].startswith("make_report: `slam sweep")
     assert list(out.iterdir()) == []
+
+
+def test_the_committed_sections_are_updated_in_place(tmp_path):
+    """--update-sections: the ablation and tolerance sections go before the T4 sweeps once, and
+    a second update replaces them (no copy); the sections are the committed files' tables."""
+    report = load_benchmark("make_report")
+    (tmp_path / "ablation.md").write_text("| flight | x |\n|---|---|\n| T1 | 1 |\n")
+    text = "# r\n\n## Energy\n\ne\n\n## Robustness sweeps (T4)\n\ns\n\n## Speed\n\nv\n"
+    sec = report.section_ablation(tmp_path / "ablation.md")
+    once = report.update_sections(text, [sec, report.section_tolerance(tmp_path / "none")])
+    heads = [ln for ln in once.splitlines() if ln.startswith("## ")]
+    assert heads == ["## Energy", report.ABLATION_TITLE, report.TOLERANCE_TITLE, "## Robustness sweeps (T4)",
+                     "## Speed"]
+    assert "| T1 | 1 |" in once and "Not made yet" in once
+    (tmp_path / "ablation.md").write_text("| flight | x |\n|---|---|\n| T1 | 2 |\n")
+    twice = report.update_sections(once, [report.section_ablation(tmp_path / "ablation.md")])
+    assert twice.count(report.ABLATION_TITLE) == 1 and "| T1 | 2 |" in twice and "| T1 | 1 |" not in twice
+    assert twice.splitlines()[-1] == "v"
