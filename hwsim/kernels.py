@@ -174,8 +174,13 @@ def exact_cell(vv, pp, pol, ii, h_left, cst):
 
     Returns (v, phi, polarity, count, first, source_j, memristor_j, reset_j).
     """
-    c_f, v_th, v_reset = cst.c_f, cst.v_th_v, cst.v_reset_v
-    m0, k, r_on, r_off = cst.m0_ohm, cst.k_ohm_per_c, cst.r_on_ohm, cst.r_off_ohm
+    return _exact_cell_of(vv, pp, pol, ii, h_left, cst.c_f, cst.v_th_v, cst.v_reset_v, cst.m0_ohm, cst.k_ohm_per_c,
+                          cst.r_on_ohm, cst.r_off_ohm, cst.alternating)
+
+
+@nb.njit(inline="always", **_OPTS)
+def _exact_cell_of(vv, pp, pol, ii, h_left, c_f, v_th, v_reset, m0, k, r_on, r_off, alternating):
+    """:func:`exact_cell` with the cell's parameters as arguments (per-cell parameters)."""
     t_in = 0.0
     cnt = 0
     fst = math.nan
@@ -212,7 +217,7 @@ def exact_cell(vv, pp, pol, ii, h_left, cst):
             if cnt == 0:
                 fst = t_in
             cnt += 1
-            if cst.alternating:  # the H-bridge flips at the reset
+            if alternating:  # the H-bridge flips at the reset
                 pol = -pol
         else:
             vv = v_end
@@ -247,8 +252,11 @@ def exact_batch(st, current, cst, idx, lo, n, sync, e_src, e_mem, e_rst):
     a cell that fires k times in the step takes k or k + 1 passes (a spiking pose cell of a
     packet fires 1.9 times in a 1 ms step on average, up to 5: benchmarks/bench_pose_step.py).
     The expressions and their order are exact_cell's, compiled without fast-math:
-    tests/test_integrators.py holds the two equal bit for bit.
+    tests/test_integrators.py holds the two equal bit for bit. Cells with parameters of
+    their own (``cst.per_cell``) take :func:`exact_cell`'s loop cell by cell.
     """
+    if cst.per_cell:
+        return _exact_batch_cells(st, current, cst, idx, lo, n, sync, e_src, e_mem, e_rst)
     c_f, v_th, v_reset = cst.c_f, cst.v_th_v, cst.v_reset_v
     m0, k, r_on, r_off = cst.m0_ohm, cst.k_ohm_per_c, cst.r_on_ohm, cst.r_off_ohm
     alternating = cst.alternating
@@ -359,6 +367,8 @@ def exact_batch(st, current, cst, idx, lo, n, sync, e_src, e_mem, e_rst):
 @nb.njit(**_OPTS)
 def exact_batch_plain(st, current, cst, idx, lo, n, sync, e_src, e_mem, e_rst):
     """The reference of :func:`exact_batch`: :func:`exact_cell` cell by cell."""
+    if cst.per_cell:
+        return _exact_batch_cells(st, current, cst, idx, lo, n, sync, e_src, e_mem, e_rst)
     use_idx = idx.size > 0
     for q in range(n):
         j = idx[q] if use_idx else lo + q
@@ -388,7 +398,163 @@ def _sync_one(st, j, cst):
 def sync_cache(st, cst):
     """Recompute the carried M, 1/M and decay factor of every cell from its flux."""
     for j in range(st.phi.size):
-        _sync_one(st, j, cst)
+        if cst.per_cell:
+            _sync_cell(st, j, cst.dt_s)
+        else:
+            _sync_one(st, j, cst)
+
+
+# ---------------------------------------------------------------------------------------
+# cells with parameters of their own (hwsim.mismatch; cst.per_cell): the same updates per
+# cell with the cell's C, V_th, M0, k, R_ON, R_OFF read from the state, in plain loops.
+# The nominal kernels above do not read them (the scalars of the constants, as before).
+# ---------------------------------------------------------------------------------------
+
+@nb.njit(inline="always", **_OPTS)
+def _sync_cell(st, j, dt):
+    """:func:`_sync_one` with the cell's own parameters."""
+    m = m_from_flux(st.phi[j], st.m0_ohm[j], st.k_ohm_per_c[j], st.r_on_ohm[j], st.r_off_ohm[j])
+    st.m[j] = m
+    st.g[j] = 1.0 / m
+    st.e[j] = math.exp(-dt / (m * st.c_f[j]))
+
+
+@nb.njit(**_OPTS)
+def _exact_batch_cells(st, current, cst, idx, lo, n, sync, e_src, e_mem, e_rst):
+    """:func:`exact_batch_plain` with each cell's own parameters."""
+    use_idx = idx.size > 0
+    for q in range(n):
+        j = idx[q] if use_idx else lo + q
+        vv, pp, pol, cnt, fst, src, mem, rst = _exact_cell_of(
+            st.v[j], st.phi[j], st.polarity[j], current[j], cst.dt_s, st.c_f[j], st.v_th_v[j], cst.v_reset_v,
+            st.m0_ohm[j], st.k_ohm_per_c[j], st.r_on_ohm[j], st.r_off_ohm[j], cst.alternating)
+        st.v[j] = vv
+        st.phi[j] = pp
+        st.polarity[j] = pol
+        st.count[j] = cnt
+        st.first[j] = fst
+        if sync:
+            _sync_cell(st, j, cst.dt_s)
+        e_src += src
+        e_mem += mem
+        e_rst += rst
+    return e_src, e_mem, e_rst
+
+
+@nb.njit(inline="always", **_FAST)
+def _cell_constants(st, j, dt):
+    """The cell's (C, V_th, dt / C, M0^2, 2 k, R_ON^2, R_OFF^2), as the nominal kernels take them."""
+    c_f = st.c_f[j]
+    m0, r_on, r_off = st.m0_ohm[j], st.r_on_ohm[j], st.r_off_ohm[j]
+    return c_f, st.v_th_v[j], dt / c_f, m0 * m0, 2.0 * st.k_ohm_per_c[j], r_on * r_on, r_off * r_off
+
+
+@nb.njit(inline="always", **_OPTS)
+def _flip_range(st, lo, hi):
+    for j in range(lo, hi):
+        st.polarity[j] = -st.polarity[j]
+
+
+@nb.njit(**_FAST)
+def _incremental_of_cells(st, current, cst, idx, lo, n, skip_quiet):
+    """The incremental step of cells idx[:n] (lo..lo+n-1 when ``idx`` is empty) with their
+    own parameters: :func:`incremental_block` (``skip_quiet`` False) or
+    :func:`incremental_cells` (True) per cell. Returns (source, memristor, reset) J."""
+    dt = cst.dt_s
+    use_idx = idx.size > 0
+    flagged = np.empty(max(n, 1), dtype=np.intp)
+    n_flag = 0
+    e_src = 0.0
+    e_mem = 0.0
+    for q in range(n):
+        j = idx[q] if use_idx else lo + q
+        vv, ii = st.v[j], current[j]
+        if skip_quiet and vv == 0.0 and ii == 0.0:
+            st.count[j] = 0
+            continue
+        c_f, v_th, a_c, m02, k2, ron2, roff2 = _cell_constants(st, j, dt)
+        v1, p1, m1, g1, e1, flag, src, cap = _incremental_update(vv, st.phi[j], ii, st.m[j], st.g[j], st.e[j],
+                                                                 st.polarity[j], dt, c_f, v_th, a_c, m02, k2, ron2,
+                                                                 roff2)
+        if flag:
+            flagged[n_flag] = j
+            n_flag += 1
+            continue
+        st.v[j], st.phi[j], st.m[j], st.g[j], st.e[j] = v1, p1, m1, g1, e1
+        st.count[j] = 0
+        e_src += src
+        e_mem += src - 0.5 * c_f * cap   # the closed form conserves energy
+    return exact_batch(st, current, cst, flagged, 0, n_flag, True, e_src, e_mem, 0.0)
+
+
+@nb.njit(**_FAST)
+def _series_of_cells(st, current, cst, idx, lo, n, skip_quiet):
+    """The series step of cells idx[:n] (lo..lo+n-1 when ``idx`` is empty) with their own
+    parameters, as :func:`series_block` / :func:`series_cells` per cell: the pass, a single
+    crossing by series, the rest by the exact path (synced). Returns the three energies (J)."""
+    dt, v_reset = cst.dt_s, cst.v_reset_v
+    flip_on_spike = -1.0 if cst.alternating else 1.0
+    use_idx = idx.size > 0
+    flagged = np.empty(max(n, 1), dtype=np.intp)
+    n_exact = 0
+    e_src = 0.0
+    e_mem = 0.0
+    e_rst = 0.0
+    for q in range(n):
+        j = idx[q] if use_idx else lo + q
+        vv, pp, ii, pol = st.v[j], st.phi[j], current[j], st.polarity[j]
+        if skip_quiet and vv == 0.0 and ii == 0.0:
+            st.count[j] = 0
+            continue
+        c_f, v_th, a_c, m02, k2, ron2, roff2 = _cell_constants(st, j, dt)
+        v1, p1, flag, src, cap = _series_update(vv, pp, ii, st.m[j], st.g[j], st.e[j], pol, dt, c_f, v_th, a_c,
+                                                m02, k2, ron2, roff2)
+        if not flag:
+            st.v[j], st.phi[j] = v1, p1
+            st.count[j] = 0
+            e_src += src
+            e_mem += src - 0.5 * c_f * cap
+            continue
+        ok, v1, p1, o1, h, src, mem = _series_cross_lane(vv, pp, pol, ii, st.m[j], st.g[j], dt, c_f, v_th, v_reset,
+                                                         m02, k2, ron2, roff2, flip_on_spike)
+        if ok:
+            st.v[j], st.phi[j], st.polarity[j] = v1, p1, o1
+            st.count[j] = 1
+            st.first[j] = h
+            e_src += src
+            e_mem += mem
+            e_rst += 0.5 * c_f * (v_th * v_th - v_reset * v_reset)
+        else:
+            flagged[n_exact] = j
+            n_exact += 1
+    return exact_batch(st, current, cst, flagged, 0, n_exact, True, e_src, e_mem, e_rst)
+
+
+@nb.njit(**_FAST)
+def _euler_of_cells(st, current, cst, idx, lo, n):
+    """The forward-Euler step (eq. 2) of cells idx[:n] (lo..lo+n-1 when ``idx`` is empty)
+    with their own parameters, as :func:`euler_block` per cell. Returns the three energies
+    (J) and the smallest M of the cells it integrated."""
+    dt, v_reset = cst.dt_s, cst.v_reset_v
+    flip_on_spike = -1.0 if cst.alternating else 1.0
+    use_idx = idx.size > 0
+    e_src = 0.0
+    e_mem = 0.0
+    e_rst = 0.0
+    m_min = math.inf
+    for q in range(n):
+        j = idx[q] if use_idx else lo + q
+        c_f, v_th, a_c, m02, k2, ron2, _ = _cell_constants(st, j, dt)
+        v1, p1, o1, s, src, mem, rst, m, quiet = _euler_update(st.v[j], st.phi[j], current[j], st.polarity[j], dt,
+                                                                 a_c, v_th, v_reset, m02, k2, ron2, st.r_off_ohm[j],
+                                                                 flip_on_spike)
+        st.v[j], st.phi[j], st.polarity[j] = v1, p1, o1
+        st.count[j] = np.int32(1) if s else np.int32(0)
+        e_src += src
+        e_mem += mem
+        e_rst += c_f * rst
+        m_min = m_min if quiet else min(m_min, m)
+    return e_src * dt, e_mem * dt, 0.5 * e_rst, m_min
 
 
 @nb.njit(**_OPTS)
@@ -459,6 +625,10 @@ def incremental_block(st, current, cst, lo, hi, flip):
     crossing V_th, at a bound of M, or moving too fast for the carried values) keep their
     state and take the exact path in a second pass.
     """
+    if cst.per_cell:
+        if flip:
+            _flip_range(st, lo, hi)
+        return _incremental_of_cells(st, current, cst, np.empty(0, dtype=np.intp), lo, hi - lo, False)
     dt, c_f, v_th = cst.dt_s, cst.c_f, cst.v_th_v
     a_c = cst.dt_over_c                   # dt / (M C) = a_c g
     m02, k2 = cst.m0_ohm * cst.m0_ohm, 2.0 * cst.k_ohm_per_c
@@ -501,7 +671,10 @@ def incremental_cells(st, current, cst, idx, n):
     """Incremental step of the cells idx[:n] (no clock: see :func:`flip_all`), the same
     arithmetic per cell as :func:`incremental_block`; a caller that knows which cells can
     change (the others are quiet) steps only those. Returns (source, memristor, reset) J.
-    ``idx`` is reordered: the cells that took the exact path come first."""
+    ``idx`` is reordered: the cells that took the exact path come first (not with per-cell
+    parameters)."""
+    if cst.per_cell:
+        return _incremental_of_cells(st, current, cst, idx, 0, n, True)
     dt, c_f, v_th = cst.dt_s, cst.c_f, cst.v_th_v
     a_c = cst.dt_over_c
     m02, k2 = cst.m0_ohm * cst.m0_ohm, 2.0 * cst.k_ohm_per_c
@@ -763,6 +936,10 @@ def series_block(st, current, cst, lo, hi, flip):
     LLVM the vectorisation, half the speed). Then the flagged cells, listed
     branch-free, are stepped by :func:`_series_flagged`.
     """
+    if cst.per_cell:
+        if flip:
+            _flip_range(st, lo, hi)
+        return _series_of_cells(st, current, cst, np.empty(0, dtype=np.intp), lo, hi - lo, False)
     dt, c_f, v_th = cst.dt_s, cst.c_f, cst.v_th_v
     a_c = cst.dt_over_c
     m02, k2 = cst.m0_ohm * cst.m0_ohm, 2.0 * cst.k_ohm_per_c
@@ -801,7 +978,9 @@ def series_block(st, current, cst, lo, hi, flip):
 def series_cells(st, current, cst, idx, n):
     """Series step of the cells idx[:n] (no clock: see :func:`flip_all`), the same arithmetic
     per cell as :func:`series_block`. Returns (source, memristor, reset) J. ``idx`` is
-    reordered: the cells that took the exact path come first."""
+    reordered: the cells that took the exact path come first (not with per-cell parameters)."""
+    if cst.per_cell:
+        return _series_of_cells(st, current, cst, idx, 0, n, True)
     dt, c_f, v_th = cst.dt_s, cst.c_f, cst.v_th_v
     a_c = cst.dt_over_c
     m02, k2 = cst.m0_ohm * cst.m0_ohm, 2.0 * cst.k_ohm_per_c
@@ -883,6 +1062,10 @@ def euler_block(st, current, cst, lo, hi, flip):
     Returns (source, memristor, reset) J and the smallest M of the cells it integrated (the
     caller refuses a step with dt > 2 M C, where eq. 2 is unstable).
     """
+    if cst.per_cell:
+        if flip:
+            _flip_range(st, lo, hi)
+        return _euler_of_cells(st, current, cst, np.empty(0, dtype=np.intp), lo, hi - lo)
     dt, c_f, v_th, v_reset = cst.dt_s, cst.c_f, cst.v_th_v, cst.v_reset_v
     a = cst.dt_over_c
     lo2, m02, k2 = cst.r_on_ohm * cst.r_on_ohm, cst.m0_ohm * cst.m0_ohm, 2.0 * cst.k_ohm_per_c
@@ -916,6 +1099,8 @@ def euler_block(st, current, cst, lo, hi, flip):
 @nb.njit(**_FAST)
 def euler_cells(st, current, cst, idx, n):
     """Forward-Euler step of the cells idx[:n] (no clock), as :func:`euler_block` per cell."""
+    if cst.per_cell:
+        return _euler_of_cells(st, current, cst, idx, 0, n)
     dt, c_f, v_th, v_reset = cst.dt_s, cst.c_f, cst.v_th_v, cst.v_reset_v
     a = cst.dt_over_c
     lo2, m02, k2 = cst.r_on_ohm * cst.r_on_ohm, cst.m0_ohm * cst.m0_ohm, 2.0 * cst.k_ohm_per_c

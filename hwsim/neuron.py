@@ -490,8 +490,6 @@ class MLIFPopulation(PopulationBase):
         self.mismatch = mismatch
         n = int(np.prod(self.shape))
         cells = cell_parameters(n, self.neuron, self.memristor, mismatch)
-        for a in cells:
-            a.flags.writeable = False
         # per cell: the kernels read the cells' arrays; nominal: the constants' scalars, as before
         self._per_cell = mismatch is not None and not mismatch.ideal
         self._cells = cells
@@ -513,7 +511,10 @@ class MLIFPopulation(PopulationBase):
     def cells(self) -> CellParameters:
         """The cells' parameters (:class:`hwsim.CellParameters`, flat read-only arrays; the
         nominal values everywhere without mismatch)."""
-        return self._cells
+        views = [a.view() for a in self._cells]
+        for a in views:
+            a.flags.writeable = False
+        return CellParameters(*views)
 
     @property
     def _numpy_cells(self) -> CellParameters | None:
@@ -625,8 +626,6 @@ class MLIFPopulation(PopulationBase):
                 self.check_euler_stable(e[3])
                 e = e[:3]
         else:
-            if self._per_cell:  # pragma: no cover - until the compiled kernels read the cells' arrays
-                raise ParameterError("MLIFPopulation: mismatch needs backend='numpy' (for now)")
             spiked = np.empty(self.shape, dtype=np.bool_)
             # the finiteness test, the step and the count in one compiled call (kernels.population_step)
             finite, e0, e1, e2, m_min, spikes = population_step(st, self._shaped(current_a), self.constants, flip,

@@ -28,10 +28,13 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+from hwsim import NeuronMismatch
 
 from .errors import InputError
 from .experience_map import ExperienceMap
@@ -44,7 +47,7 @@ from .run_metrics import WORK_COUNTS, DriftLog
 from .view_links import ViewLink, ViewLinks
 from .world import CameraParams
 
-__all__ = ["RatSlam", "NetworkSilent", "LEARN_MAX_CLIMB_M_S", "view_camera"]
+__all__ = ["RatSlam", "NetworkSilent", "LEARN_MAX_CLIMB_M_S", "view_camera", "NETWORKS", "network_mismatch"]
 
 
 class NetworkSilent(InputError):
@@ -70,6 +73,17 @@ def view_camera(params: LocalViewParams, down_camera: CameraParams | None) -> Ca
     return down_camera
 
 
+#: the loop's pose-cell networks, in the order their neuron mismatch seeds are derived
+NETWORKS = ("pose_cells_xyz", "pose_cells_yaw")
+
+
+def network_mismatch(mismatch: NeuronMismatch, network: str) -> NeuronMismatch:
+    """The ``[neuron_mismatch]`` of one network: the same spreads, seed 2 seed + k with k
+    the network's place in :data:`NETWORKS` (xyz 0, yaw 1), so that the two networks' cells
+    are two different draws, and every table seed gives draws of its own."""
+    return replace(mismatch, seed=len(NETWORKS) * mismatch.seed + NETWORKS.index(network))
+
+
 class RatSlam:
     """The loop's state: local view, two pose-cell networks, the experience map, the views'
     links (:attr:`view_links`) and the heading from the views (:attr:`heading`).
@@ -91,8 +105,10 @@ class RatSlam:
             self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="memslam-pose-cells")
         self.local_view = LocalView(cfg.local_view, view_camera(cfg.local_view, down_camera))
         kw = dict(neuron=cfg.neuron, memristor=cfg.memristor, crossbar=cfg.crossbar, population=population)
-        self.net_xyz = PoseCellNetwork(cfg.pose_cells_xyz, **kw)
-        self.net_yaw = PoseCellNetwork(cfg.pose_cells_yaw, **kw)
+        mis = cfg.neuron_mismatch
+        mis_xyz, mis_yaw = ((network_mismatch(mis, name) for name in NETWORKS) if not mis.ideal else (None, None))
+        self.net_xyz = PoseCellNetwork(cfg.pose_cells_xyz, mismatch=mis_xyz, **kw)
+        self.net_yaw = PoseCellNetwork(cfg.pose_cells_yaw, mismatch=mis_yaw, **kw)
         self.dt_s = cfg.neuron.dt_s
         self.n_theta = cfg.pose_cells_yaw.shape[2]
         c_xyz = np.array(cfg.pose_cells_xyz.shape) / 2.0

@@ -48,8 +48,8 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from hwsim import (Crossbar, CrossbarConfig, MemristorParams, MLIFPopulation, NeuronParams, StepEnergy,
-                   gaussian_kernel_3d, wraparound_weight_matrix)
+from hwsim import (Crossbar, CrossbarConfig, MemristorParams, MLIFPopulation, NeuronMismatch, NeuronParams,
+                   StepEnergy, gaussian_kernel_3d, wraparound_weight_matrix)
 from hwsim.rtl import EventCounterModel, RouterModel
 from hwsim.support import ParameterError, check_field, check_integer
 
@@ -240,16 +240,24 @@ class PoseCellNetwork:
     population : a factory ``(shape, neuron, memristor, method) -> population`` with the
         interface of :class:`hwsim.MLIFPopulation` (e.g. FMU tiles); the reference steps
         are then used.
+    mismatch : :class:`hwsim.NeuronMismatch` of the network's cells (None: every cell the
+        nominal one; not with ``population``, docs/devices.md#neuron-mismatch).
     """
 
     def __init__(self, params: PoseCellParams | None = None, neuron: NeuronParams | None = None,
                  memristor: MemristorParams | None = None, crossbar: CrossbarConfig | None = None,
-                 population=None) -> None:
+                 population=None, mismatch: NeuronMismatch | None = None) -> None:
         self.params = p = params if params is not None else PoseCellParams()
         self.neuron = neuron if neuron is not None else NeuronParams()
         self.memristor = memristor if memristor is not None else MemristorParams()
-        make = population if population is not None else MLIFPopulation
-        self.pop = make(p.shape, self.neuron, self.memristor, method=p.method)
+        self.mismatch = mismatch
+        if population is not None:
+            if mismatch is not None and not mismatch.ideal:
+                raise ParameterError("PoseCellNetwork: neuron mismatch needs memslam's own population "
+                                     "(the population factory steps nominal cells)")
+            self.pop = population(p.shape, self.neuron, self.memristor, method=p.method)
+        else:
+            self.pop = MLIFPopulation(p.shape, self.neuron, self.memristor, method=p.method, mismatch=mismatch)
         self._external_population = population is not None
         # the matrix of recurrent_weights(p), mapped from the kernel's offsets (hwsim.crossbar:
         # the same arrays as Crossbar.from_weights(recurrent_weights(p)), tested)

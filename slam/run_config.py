@@ -1,7 +1,8 @@
 """What a Rat-SLAM run is configured by: the loop's own settings and one table per part.
 
 A config file (:mod:`slam.config_file`) holds these tables at its top, ``[ratslam]``
-(:class:`RatSlamParams`), ``[odometry]``, ``[neuron]``, ``[memristor]``, ``[crossbar]``,
+(:class:`RatSlamParams`), ``[odometry]``, ``[neuron]``, ``[memristor]``, ``[neuron_mismatch]``
+(:class:`hwsim.NeuronMismatch`: the cell-to-cell spread of both networks' neurons), ``[crossbar]``,
 ``[pose_cells_xyz]``, ``[pose_cells_yaw]``, ``[local_view]`` and ``[experience_map]``
 (:data:`RUN_TABLES`), beside the simulated flight's ``[simulation.*]``.
 """
@@ -12,7 +13,7 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Any, Mapping
 
-from hwsim import CrossbarConfig, MemristorParams, NeuronParams
+from hwsim import CrossbarConfig, MemristorParams, NeuronMismatch, NeuronParams
 from hwsim.support import ParameterError, check_bool, check_field, check_integer, params_from_mapping
 
 from .errors import InputError
@@ -126,6 +127,7 @@ class RatSlamConfig:
     odometry: OdometryParams = field(default_factory=OdometryParams)
     neuron: NeuronParams = field(default_factory=_slam_neuron)
     memristor: MemristorParams = field(default_factory=MemristorParams)
+    neuron_mismatch: NeuronMismatch = field(default_factory=NeuronMismatch)
     crossbar: CrossbarConfig = field(default_factory=CrossbarConfig)
     pose_cells_xyz: PoseCellParams = field(default_factory=PoseCellParams)
     pose_cells_yaw: PoseCellParams = field(default_factory=lambda: PoseCellParams(shape=(24, 24, 36)))
@@ -135,7 +137,7 @@ class RatSlamConfig:
 
 #: the Rat-SLAM's tables of a config file, by name: the class of each
 RUN_TABLES = {"ratslam": RatSlamParams, "odometry": OdometryParams, "neuron": NeuronParams,
-              "memristor": MemristorParams, "crossbar": CrossbarConfig, "pose_cells_xyz": PoseCellParams,
+              "memristor": MemristorParams, "neuron_mismatch": NeuronMismatch, "crossbar": CrossbarConfig, "pose_cells_xyz": PoseCellParams,
               "pose_cells_yaw": PoseCellParams, "local_view": LocalViewParams, "experience_map": ExperienceMapParams}
 
 
