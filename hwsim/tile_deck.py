@@ -59,10 +59,11 @@ from numpy.typing import ArrayLike, NDArray
 from . import __version__
 from .crossbar import MAX_WIRE_OHM
 from .errors import ParameterError, StimulusError
+from .mismatch import CellParameters
 from .params import MemristorParams, NeuronParams, check_field, check_number
 from .spice import SpiceOptions, fmt, library_text, neuron_params_text, options_text
 
-__all__ = ["TileDrive", "check_text", "check_conductances", "check_wire", "auto_gain", "tile_options", "tile_deck"]
+__all__ = ["TileDrive", "check_text", "check_conductances", "check_wire", "column_neurons", "auto_gain", "tile_options", "tile_deck"]
 
 _MAX_TEXT = 200
 
@@ -212,14 +213,41 @@ def _crossbar_lines(gp: NDArray, gm: NDArray, m: MemristorParams, wire: float) -
     return lines
 
 
+def column_neurons(cells: CellParameters | None, n_cols: int, neuron: NeuronParams, memristor: MemristorParams
+                   ) -> list[tuple[NeuronParams, MemristorParams]]:
+    """Each column neuron's (NeuronParams, MemristorParams): the nominal pair, or column j's
+    C, V_th, M0, R_ON and R_OFF of ``cells`` (:class:`hwsim.CellParameters` of ``n_cols``
+    cells, docs/devices.md#neuron-mismatch), checked by the two classes as every
+    parameter set is (finite, C and V_th - V_reset > 0, R_ON < M0 < R_OFF)."""
+    if cells is None:
+        return [(neuron, memristor)] * n_cols
+    if not isinstance(cells, CellParameters):
+        raise ParameterError(f"cells: expected hwsim.CellParameters, got {type(cells).__name__}")
+    arrays = [np.asarray(a, dtype=np.float64) for a in cells]
+    if any(a.shape != (n_cols,) for a in arrays):
+        raise ParameterError(f"cells: expected {n_cols} cells (one per column), got shapes "
+                             f"{[a.shape for a in arrays]}")
+    out = []
+    for j in range(n_cols):
+        n_j = dataclasses.replace(neuron, c_f=float(cells.c_f[j]), v_th_v=float(cells.v_th_v[j]))
+        m_j = dataclasses.replace(memristor, m0_ohm=float(cells.m0_ohm[j]), r_on_ohm=float(cells.r_on_ohm[j]),
+                                  r_off_ohm=float(cells.r_off_ohm[j]))
+        out.append((n_j, m_j))
+    return out
+
+
 def tile_deck(gp_s: ArrayLike, gm_s: ArrayLike, times_s: ArrayLike, rows: ArrayLike, *, duration_s: float,
               drive: TileDrive | None = None, neuron: NeuronParams | None = None,
               memristor: MemristorParams | None = None, options: SpiceOptions | None = None,
-              title: str = "", header: dict[str, Any] | None = None, wire_ohm: float = 0.0) -> str:
+              title: str = "", header: dict[str, Any] | None = None, wire_ohm: float = 0.0,
+              cells: CellParameters | None = None) -> str:
     """A self-contained ngspice deck of one tile driven by the spikes (``times_s``, ``rows``).
 
     ``wire_ohm`` (ohm per device segment, 0..100; 0: ideal wires, the deck without wire
     resistors) puts the row and column wires in as resistors (docs/devices.md#wire-resistance).
+    ``cells`` (one per column; None: every neuron nominal) gives each column's neuron its
+    own C, V_th, M0, R_ON, R_OFF (:func:`column_neurons`); the crossbar's devices keep
+    ``memristor``.
     """
     m = memristor if memristor is not None else MemristorParams()
     gp, gm = check_conductances(gp_s, gm_s, m)
@@ -232,6 +260,7 @@ def tile_deck(gp_s: ArrayLike, gm_s: ArrayLike, times_s: ArrayLike, rows: ArrayL
     t = np.asarray(times_s, dtype=np.float64)
     r = np.asarray(rows, dtype=np.int64)
     n_rows, n_cols = gp.shape
+    neurons = column_neurons(cells, n_cols, n, m)
     if t.shape != r.shape or t.ndim != 1:
         raise StimulusError("spike times and rows must be two 1-D arrays of one length")
     if r.size and (r.min() < 0 or r.max() >= n_rows):
@@ -255,6 +284,8 @@ def tile_deck(gp_s: ArrayLike, gm_s: ArrayLike, times_s: ArrayLike, rows: ArrayL
     params = {"rows": n_rows, "cols": n_cols, "duration_s": float(duration_s), "n_spikes": int(t.size)}
     if wire > 0:
         params["wire_ohm_per_cell"] = wire
+    if cells is not None:
+        params["neuron_mismatch"] = "per column, on the Xn lines"
     params.update(header or {})
     for key, value in params.items():
         out.append(f"* {key}: {value}")
@@ -274,7 +305,7 @@ def tile_deck(gp_s: ArrayLike, gm_s: ArrayLike, times_s: ArrayLike, rows: ArrayL
         lines.append(f"Vsm{j} cm{j} 0 DC 0")
         lines.append(f"Fp{j} 0 n{j} Vsp{j} {fmt(d.gain)}")
         lines.append(f"Fm{j} n{j} 0 Vsm{j} {fmt(d.gain)}")
-        lines.append(f"Xn{j} n{j} mlif_neuron {neuron_params_text(n, m, o)}")
+        lines.append(f"Xn{j} n{j} mlif_neuron {neuron_params_text(*neurons[j], o)}")
     saves = [f"v(n{j}) i(vsp{j}) i(vsm{j}) i(v.xn{j}.vrst)" for j in range(n_cols)]
     saves += [f"v(r{i}) i(vr{i})" for i in range(n_rows)]
     lines += [".save " + s for s in saves]

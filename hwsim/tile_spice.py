@@ -14,6 +14,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .neuron import StepEnergy
 from .errors import ParameterError
+from .mismatch import CellParameters, NeuronMismatch, cell_parameters
 from .params import MemristorParams, NeuronParams, check_integer
 from .spice import SpiceOptions, detect_resets, run_deck
 from .tile_deck import TileDrive, check_wire, tile_deck, tile_options
@@ -43,7 +44,8 @@ def charge_at(t_s: NDArray, i_a: NDArray, at_s: NDArray) -> NDArray[np.float64]:
 def simulate_tile_spice(gp_s: ArrayLike, gm_s: ArrayLike, counts: ArrayLike, *, drive: TileDrive | None = None,
                         neuron: NeuronParams | None = None, memristor: MemristorParams | None = None,
                         options: SpiceOptions | None = None, stats: dict[str, float] | None = None,
-                        columns_per_deck: int | None = None, wire_ohm: float = 0.0) -> TileResult:
+                        columns_per_deck: int | None = None, wire_ohm: float = 0.0,
+                        mismatch: NeuronMismatch | None = None) -> TileResult:
     """The same tile in ngspice; energies integrated from element voltages and currents.
 
     ``columns_per_deck`` (None: the whole tile in one deck, the deck ``hwsim netlist``
@@ -58,7 +60,9 @@ def simulate_tile_spice(gp_s: ArrayLike, gm_s: ArrayLike, counts: ArrayLike, *, 
     account of the run (see :func:`hwsim.spice.run_deck`), summed over the decks.
     ``wire_ohm`` (ohm per device segment, 0..100) puts the wires in as resistors
     (docs/devices.md#wire-resistance); the columns are then coupled through the rows, and a
-    ``columns_per_deck`` narrower than the tile is refused.
+    ``columns_per_deck`` narrower than the tile is refused. ``mismatch``: each column's
+    neuron its own C, V_th, M0, R_ON, R_OFF, the cells :func:`hwsim.cell_parameters` draws
+    for the tile's columns (those of the behavioural tile's population).
     """
     m = memristor if memristor is not None else MemristorParams()
     d = drive if drive is not None else TileDrive()
@@ -73,10 +77,15 @@ def simulate_tile_spice(gp_s: ArrayLike, gm_s: ArrayLike, counts: ArrayLike, *, 
     if wire > 0 and width < n_cols:
         raise ParameterError(f"columns_per_deck: {width} of {n_cols} columns with wire_ohm = {wire:g}: the wires "
                              "couple the columns through the rows, the tile runs as one deck")
+    if mismatch is not None and not isinstance(mismatch, NeuronMismatch):
+        raise ParameterError(f"mismatch: expected a NeuronMismatch or None, got {mismatch!r}")
+    cells = None if mismatch is None or mismatch.ideal else cell_parameters(n_cols, n, m, mismatch)
     parts = []
     for j0 in range(0, n_cols, width):
         part_stats: dict[str, float] = {}
-        parts.append(_simulate_columns(gp[:, j0:j0 + width], gm[:, j0:j0 + width], c, d, n, m, o, part_stats, wire))
+        part_cells = None if cells is None else CellParameters(*(a[j0:j0 + width] for a in cells))
+        parts.append(_simulate_columns(gp[:, j0:j0 + width], gm[:, j0:j0 + width], c, d, n, m, o, part_stats, wire,
+                                       part_cells))
         if stats is not None:
             for key, value in part_stats.items():
                 stats[key] = stats.get(key, 0.0) + value
@@ -89,14 +98,15 @@ def simulate_tile_spice(gp_s: ArrayLike, gm_s: ArrayLike, counts: ArrayLike, *, 
 
 
 def _simulate_columns(gp: NDArray, gm: NDArray, c: NDArray, d: TileDrive, n: NeuronParams, m: MemristorParams,
-                      o: SpiceOptions, stats: dict[str, float], wire: float = 0.0) -> TileResult:
+                      o: SpiceOptions, stats: dict[str, float], wire: float = 0.0,
+                      cells: CellParameters | None = None) -> TileResult:
     """One deck of the tile's columns ``gp.shape[1]``, all rows driven by the counts ``c``."""
     k, r = np.nonzero(c)
     order = np.argsort(k, kind="stable")
     n_steps, n_rows = c.shape
     n_cols = gp.shape[1]
     deck = tile_deck(gp, gm, k[order] * d.dt_s, r[order], duration_s=n_steps * d.dt_s, drive=d,
-                     neuron=n, memristor=m, options=o, wire_ohm=wire)
+                     neuron=n, memristor=m, options=o, wire_ohm=wire, cells=cells)
     vec = run_deck(deck, stats=stats)
     t = vec["time"]
     if t[0] > 0:  # ngspice's first saved point is just after t = 0
@@ -112,7 +122,8 @@ def _simulate_columns(gp: NDArray, gm: NDArray, c: NDArray, d: TileDrive, n: Neu
         i_col[:, j] = np.diff(charge_at(t, i_diff, edges)) / d.t_pulse_s
         v = vec[f"n{j}"]
         i_sw = vec[f"v.xn{j}.vrst#branch"]
-        spikes.append(detect_resets(t, v, i_sw, n.v_th_v, closed))
+        v_th = n.v_th_v if cells is None else float(cells.v_th_v[j])
+        spikes.append(detect_resets(t, v, i_sw, v_th, closed))
         src += float(np.trapezoid(d.gain * i_diff * v, t))
         rst += float(np.trapezoid(np.abs(i_sw * (v - n.v_reset_v)), t))
     read_j = 0.0

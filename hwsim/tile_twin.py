@@ -20,10 +20,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import ParameterError, StimulusError
+from .mismatch import NeuronMismatch
 from .neuron import MLIFPopulation, StepEnergy
 from .params import MemristorParams, NeuronParams
 from .tile_deck import TileDrive, check_conductances, check_wire
-from .wire import cell_columns, device_columns, neglected_bound_a, wire_load
+from .wire import cell_columns, device_columns, device_voltages_v, neglected_bound_a, wire_load
 
 __all__ = ["TileResult", "read_charge_c", "memristance_ohm", "simulate_tile_behavioural"]
 
@@ -70,48 +71,66 @@ def memristance_ohm(phi_v_s: NDArray, m0_ohm: NDArray, memristor: MemristorParam
 def _wired_step(phi: NDArray, m0: NDArray, active: NDArray, dphi_sub: NDArray, m: MemristorParams, wire: float,
                 v_read_v: float) -> tuple[NDArray, NDArray, float]:
     """One step of the tile with wire resistance (docs/devices.md#wire-resistance), ``phi``
-    (2, rows, cols) updated in place: each sub-step, a device of a driven row takes the flux
-    dphi / (1 + w) with w = r L G of the whole tile at the sub-step's start (the G / (1 + w)
-    of the crossbar), and its charge from the closed form. Returns the column charges per
-    sub-step, the bound per column on the sub-steps' mean current (A) and the read energy."""
+    (2, rows, cols) updated in place. Each sub-step every device takes the flux of its
+    exact voltage in the resistive tile at the sub-step's start (:func:`hwsim.wire.device_voltages_v`;
+    the undriven rows' devices too, which see the column lines' small voltages), its charge
+    from the closed form; the columns deliver what the crossbar's model does, G / (1 + w) V
+    per device of a driven row, with G the device's mean conductance over the sub-step
+    (its charge over its flux) and w = r L G at the sub-step's start. Returns the column
+    charges per sub-step, the bound per column on the sub-steps' mean current (A) and the
+    read energy (V_read times the driven devices' charges, the drivers' currents)."""
     substeps, n_cols = dphi_sub.size, phi.shape[2]
     q_sub = np.zeros((substeps, n_cols))
     bound_q = np.zeros(n_cols)
     v_row = np.zeros(phi.shape[1])
     v_row[active] = v_read_v
+    driven = (v_row > 0)[None, :, None]
     read_j = 0.0
     g = device_columns(*(1.0 / memristance_ohm(phi, m0, m)))
     for s_, dphi in enumerate(dphi_sub):
         if dphi == 0:
             continue
+        dt_s = dphi / v_read_v
         w0 = wire_load(g, wire)
-        ph = phi[:, active]
-        q_prev = read_charge_c(ph, m0[:, active], m)
-        scale = np.stack(cell_columns(1.0 / (1.0 + w0[active])))   # (2, n_active, cols)
-        phi[:, active] = ph + dphi * scale
-        q = read_charge_c(phi[:, active], m0[:, active], m) - q_prev
-        q_sub[s_] = q[0].sum(axis=0) - q[1].sum(axis=0)
-        read_j += v_read_v * float(q.sum())
+        u = np.stack(cell_columns(device_voltages_v(g, v_row, wire)))         # (2, rows, cols)
+        q_prev = read_charge_c(phi, m0, m)
+        phi += u * dt_s
+        q = read_charge_c(phi, m0, m) - q_prev
+        g_start = np.stack(cell_columns(g))
+        moved = np.abs(u) * dt_s > 1e-12 * dphi
+        g_mean = np.where(moved, q / np.where(moved, u * dt_s, 1.0), g_start)
+        delivered = np.where(driven, g_mean * v_read_v * dt_s / (1.0 + np.stack(cell_columns(w0))), 0.0)
+        q_sub[s_] = delivered[0].sum(axis=0) - delivered[1].sum(axis=0)
+        read_j += v_read_v * float(q[:, active].sum())
         g = device_columns(*(1.0 / memristance_ohm(phi, m0, m)))   # G grows under reads: g >= the sub-step's
         w1 = wire_load(g, wire)
-        freeze = (g * v_row[:, None] * (1.0 / (1.0 + w0) - 1.0 / (1.0 + w1))).sum(axis=0)
-        b = neglected_bound_a(g, wire, v_row) + freeze
-        bound_q += (b[0::2] + b[1::2]) * (dphi / v_read_v)
+        freeze = (g * v_row[:, None] * np.abs(1.0 / (1.0 + w0) - 1.0 / (1.0 + w1))).sum(axis=0)
+        bnd = neglected_bound_a(np.maximum(g, device_columns(*g_start)), wire, v_row) + freeze
+        bound_q += (bnd[0::2] + bnd[1::2]) * dt_s
     return q_sub, bound_q, read_j
 
 
 def simulate_tile_behavioural(gp_s: ArrayLike, gm_s: ArrayLike, counts: ArrayLike, *,
                               drive: TileDrive | None = None, neuron: NeuronParams | None = None,
                               memristor: MemristorParams | None = None, read_disturb: bool = True,
-                              substeps: int = 10, wire_ohm: float = 0.0) -> TileResult:
+                              substeps: int = 10, wire_ohm: float = 0.0,
+                              mismatch: NeuronMismatch | None = None,
+                              input_offset_a: ArrayLike | None = None) -> TileResult:
     """The behavioural tile: ``counts`` (steps x rows) spikes on the step grid.
 
     Each step is integrated in ``substeps`` parts, each with the exact charge the cells
     deliver in it: read disturb makes the column current grow during a pulse, and a
     neuron fed the step's mean current would fire up to ~0.1 ms late. ``wire_ohm`` (ohm
-    per device segment, 0..100): the IR-drop model of the crossbar (:mod:`hwsim.wire`),
-    G / (1 + w) from the devices' conductances at each sub-step's start (read disturb on);
-    the result then carries the model's bound (:attr:`TileResult.wire_bound_a`).
+    per device segment, 0..100): the columns deliver the IR-drop model of the crossbar
+    (:mod:`hwsim.wire`), G / (1 + w) from the devices' conductances at each sub-step,
+    while read disturb moves every device by its exact voltage in the resistive tile
+    (read disturb on); the result then carries the model's bound (:attr:`TileResult.wire_bound_a`).
+    ``mismatch``: the column neurons as an :class:`MLIFPopulation` with that mismatch
+    (its ``cells``, the same as the SPICE tile's; docs/devices.md#neuron-mismatch).
+    ``input_offset_a`` (steps x cols, A; None: none), for sensitivity studies: added to each
+    column's current during the read pulses of the steps in which a row is driven, as the
+    neurons see it (not to ``column_current_a``): e.g. the wire model's bound, to see which
+    spikes it can move.
     """
     m = memristor if memristor is not None else MemristorParams()
     gp, gm = check_conductances(gp_s, gm_s, m)
@@ -133,8 +152,14 @@ def simulate_tile_behavioural(gp_s: ArrayLike, gm_s: ArrayLike, counts: ArrayLik
     # flux each sub-interval of a step adds to a device on a driven row (virtual ground)
     edges = np.minimum(np.arange(substeps + 1) * h, d.t_pulse_s)
     dphi_sub = d.v_read_v * np.diff(edges)
-    pop = MLIFPopulation(gp.shape[1], n, m, method="exact", backend="numpy")
+    pop = MLIFPopulation(gp.shape[1], n, m, method="exact", backend="numpy", mismatch=mismatch)
     n_steps, n_cols = c.shape[0], gp.shape[1]
+    offset = None
+    if input_offset_a is not None:
+        offset = np.asarray(input_offset_a, dtype=np.float64)
+        if offset.shape != (n_steps, n_cols) or not np.all(np.isfinite(offset)):
+            raise ParameterError(f"input_offset_a: expected finite values of shape {(n_steps, n_cols)}, "
+                                 f"got {offset.shape}")
     i_col = np.zeros((n_steps, n_cols))
     bound = np.zeros((n_steps, n_cols)) if wire > 0 else None
     read_j = 0.0
@@ -168,6 +193,8 @@ def simulate_tile_behavioural(gp_s: ArrayLike, gm_s: ArrayLike, counts: ArrayLik
             if read_disturb:
                 phi[:, active] = ph
             i_col[k] = q_sub.sum(axis=0) / d.t_pulse_s
+        if offset is not None and active.size:
+            q_sub = q_sub + np.diff(edges)[:, None] * offset[k]
         for s_ in range(substeps):
             log.clear()
             # the neuron sees the conveyor's copy, as the mean current of each sub-interval

@@ -28,10 +28,12 @@ bounded by :func:`neglected_bound_a`.
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spl
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = ["device_columns", "cell_columns", "share_apply", "wire_load", "effective_conductance",
-           "neglected_bound_a"]
+           "neglected_bound_a", "device_voltages_v"]
 
 
 def device_columns(gp_s: ArrayLike, gm_s: ArrayLike) -> NDArray[np.float64]:
@@ -72,18 +74,55 @@ def effective_conductance(g: NDArray[np.float64], r_ohm: float) -> NDArray[np.fl
 def neglected_bound_a(g: NDArray[np.float64], r_ohm: float, v_row_v: ArrayLike) -> NDArray[np.float64]:
     """Bound on |I_exact - I_model| of each device column (A) with row voltages ``v_row_v`` (R,).
 
-    Exactly u = u0 - rLGu gives u - u1 = (rLG)^2 u, with u1 the first-order voltages, whose
-    column currents are those of G (1 - w). |u| <= V (every node lies between the
-    drivers' 0 and V) and |u| <= |u0| + rLG|u| <= |u0| + V w, so
-    |sum_i G (u - u1)| <= sum_i G (rLG)^2 U with U = min(V, |u0| + V w). The stored
-    G / (1 + w) differs from G (1 - w) by G w^2 / (1 + w) per driven device.
+    Exactly u = u0 - rLGu gives u = u1 + (rLG)^2 u, with u1 = u0 - rLG u0 the first-order
+    voltages, whose column currents are those of G (1 - w); the stored G / (1 + w) adds
+    S = G w^2 / (1 + w) V per driven device. So I_exact - I_model = A - S with
+    A = sum_i G (rLG)^2 u. Every node lies between the drivers' 0 and V, so |u| <= V, and
+    |u| <= |u0| + rLG|u| <= |u0| + V w =: U (elementwise, with the min of the two); from
+    u = u0 - rLGu >= u0 - rLG U =: u_lo. rLG has no negative entry, so A lies between
+    A_lo = sum_i G (rLG)^2 u_lo and A_hi = sum_i G (rLG)^2 U, and |A - S| <= max(A_hi - S,
+    S - A_lo): the second order's difference A - S (small when the devices dominate their
+    own drop) plus a third-order width.
     """
     v = np.abs(np.asarray(v_row_v, dtype=np.float64))
     if r_ohm == 0 or not np.any(v):
         return np.zeros(g.shape[-1])
     v_max = float(v.max())
     w = wire_load(g, r_ohm)
-    u_bound = np.minimum(v_max, v[:, None] + v_max * w)
-    second = r_ohm * share_apply(g * (r_ohm * share_apply(g * u_bound)))
-    series = v[:, None] * w**2 / (1.0 + w)
-    return (g * (second + series)).sum(axis=-2)
+    u0 = np.broadcast_to(v[:, None], g.shape)
+    u_hi = np.minimum(v_max, u0 + v_max * w)
+    u_lo = np.maximum(-v_max, u0 - r_ohm * share_apply(g * u_hi))
+
+    def second(u: NDArray[np.float64]) -> NDArray[np.float64]:   # sum_i G (rLG)^2 u per device column
+        return (g * (r_ohm * share_apply(g * (r_ohm * share_apply(g * u))))).sum(axis=-2)
+
+    series = (g * u0 * w**2 / (1.0 + w)).sum(axis=-2)
+    return np.maximum(second(u_hi) - series, series - second(u_lo))
+
+
+def device_voltages_v(g: NDArray[np.float64], v_row_v: ArrayLike, r_ohm: float) -> NDArray[np.float64]:
+    """The exact device voltages u (V, R x P; row node minus column node) of the resistive
+    tile, by nodal analysis: 2 R P nodes, a segment of ``r_ohm`` between neighbours on a
+    row or column line, row i's driver at ``v_row_v[i]`` before device column 0, every
+    line's sense node at 0 V below the last row; ``r_ohm`` > 0. It is what the model's
+    G / (1 + w) approximates; the behavioural tile takes from it the flux that moves each
+    device (read disturb), which the model's per-device V / (1 + w) misplaces (it puts the
+    currents other devices lose on the column lines into the device's own voltage).
+    """
+    n_rows, n_dev = g.shape
+    v = np.asarray(v_row_v, dtype=np.float64)
+    n = n_rows * n_dev
+    a = np.arange(n).reshape(n_rows, n_dev)
+    b = a + n
+    gw = 1.0 / r_ohm
+    x = np.concatenate([a[:, :-1].ravel(), b[:-1, :].ravel(), a.ravel()])     # row segments, column segments, devices
+    y = np.concatenate([a[:, 1:].ravel(), b[1:, :].ravel(), b.ravel()])
+    c = np.concatenate([np.full(n_rows * (n_dev - 1) + (n_rows - 1) * n_dev, gw), g.ravel()])
+    ends = np.concatenate([a[:, 0], b[-1, :]])                                 # the drivers' and the senses' segments
+    rows = np.concatenate([x, y, x, y, ends])
+    cols = np.concatenate([x, y, y, x, ends])
+    vals = np.concatenate([c, c, -c, -c, np.full(ends.size, gw)])
+    rhs = np.zeros(2 * n)
+    rhs[a[:, 0]] = gw * v
+    node = spl.spsolve(sp.csc_matrix((vals, (rows, cols)), shape=(2 * n, 2 * n)), rhs)
+    return node[a] - node[b]
