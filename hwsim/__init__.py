@@ -3,6 +3,7 @@
 Knows nothing of SLAM. Public API: the device names of ``hwsim.__all__``::
 
     from hwsim import MemristorParams, NeuronParams, MLIFPopulation, simulate_neuron
+    from hwsim import NeuronMismatch, cell_parameters, CellParameters   # per-cell neuron mismatch
     from hwsim import Crossbar, CrossbarConfig, energy_report, load_profile
 
 and these modules, each public by its own ``__all__``::
