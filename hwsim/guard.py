@@ -8,7 +8,8 @@ names the input (a path, or a flag and its value):
 - output paths: :func:`check_output_file` and :func:`check_output_folder` (the parent
   exists and is writable, a folder is not where a file is expected, an existing output is
   replaced only with ``--force``, and a folder only if memslam wrote it,
-  :data:`hwsim.io.MARKER`);
+  :data:`hwsim.io.MARKER`); :func:`check_not_input` (no output is, holds or lies inside
+  an input: ``--force`` replaces outputs, never inputs);
 - budgets: :func:`check_memory`, :func:`check_disk` and :func:`check_time` compare an
   estimate of the request with the machine and with a ``--max-*`` limit, and refuse with
   the estimate.
@@ -27,7 +28,7 @@ from .errors import MemslamError, ParameterError
 from .io import check_replaceable_folder
 
 __all__ = ["read_text", "check_input_file", "check_output_file", "check_output_folder", "probe_writable",
-           "memory_total_bytes", "check_memory", "check_disk", "check_time", "format_bytes", "format_seconds",
+           "memory_total_bytes", "check_not_input", "resolved", "check_memory", "check_disk", "check_time", "format_bytes", "format_seconds",
            "MAX_TEXT_BYTES"]
 
 #: the largest text input read whole (configs, trajectories, CSVs): 256 MiB
@@ -127,6 +128,46 @@ def check_output_folder(path: str | os.PathLike, *, force: bool, what: str = "ou
                              refused="--force does not replace it: move it away or choose another folder")
     probe_writable(parent, str(p))
     return p
+
+
+def resolved(path: str | os.PathLike, what: str = "path") -> Path:
+    """``path`` made absolute with its links followed; a symlink loop is a one-line error."""
+    try:
+        return Path(path).resolve()
+    except RuntimeError:   # "Symlink loop from ..." (Python < 3.13)
+        raise MemslamError(f"{path}: the {what} is a symlink loop (a link that leads back to itself)") from None
+    except OSError as exc:
+        raise MemslamError(f"{path}: cannot resolve the {what}: {exc.strerror or exc}") from None
+
+
+def _same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
+    with contextlib.suppress(OSError):
+        return os.path.samefile(a, b)   # hard links too
+    return False
+
+
+def check_not_input(output: str | os.PathLike, inputs, *, what: str = "output", folder: bool = False) -> None:
+    """Refuse an output path that resolves to an input: the same file (or folder), a folder
+    output that holds an input (``folder``: the command writes or replaces it as a whole),
+    or an output inside an input folder (writing there changes the input).
+
+    ``inputs``: (flag, path) pairs; a path that is None or names nothing on disk (a built-in
+    name such as ``T1``) is passed over. ``--force`` replaces outputs, never inputs.
+    """
+    out = resolved(output, what)
+    for flag, path in inputs:
+        if path is None or str(path) == "" or not os.path.lexists(path):
+            continue
+        inp = resolved(path, f"input {flag}")
+        if out == inp or _same_file(output, path):
+            raise MemslamError(f"{output}: the {what} is the input {flag} {path}: choose another name "
+                               "(--force replaces outputs, never inputs)")
+        if folder and inp.is_relative_to(out):
+            raise MemslamError(f"{output}: the {what} holds the input {flag} {path}: writing it would replace "
+                               "the input; choose another folder")
+        if out.is_relative_to(inp) and inp.is_dir():
+            raise MemslamError(f"{output}: the {what} lies inside the input {flag} {path}: writing there would "
+                               "change the input; choose a path outside it")
 
 
 # ---------------------------------------------------------------------------------------

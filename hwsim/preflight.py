@@ -21,8 +21,8 @@ from typing import Any
 import numpy as np
 
 from .errors import MemslamError, ParameterError
-from .guard import (check_disk, check_input_file, check_memory, check_output_file, check_output_folder,
-                    check_time)
+from .guard import (check_disk, check_input_file, check_memory, check_not_input, check_output_file,
+                    check_output_folder, check_time, resolved)
 from .params import MemristorParams, NeuronParams, load_device_params
 
 __all__ = ["device_params", "check_spice_twin", "check_validate", "check_figures", "check_report", "check_netlist",
@@ -111,6 +111,7 @@ def check_figures(args: argparse.Namespace) -> tuple[NeuronParams, MemristorPara
     neuron, memristor = device_params(args.params)
     source = args.params and str(args.params)
     check_spice_twin(neuron, source)
+    check_not_input(args.out, [("--params", args.params)], what="figures folder", folder=True)
     check_output_folder(args.out, force=args.force)
     _behavioural([Case("fig2a", step_current()), Case("fig2b", pulse_train())], neuron, memristor, source)
     with np.errstate(all="ignore"):
@@ -130,6 +131,8 @@ def check_report(args: argparse.Namespace):
     counters = load_counters(args.counters)
     reports = build_reports(counters, args.profile)  # every profile loaded, every energy checked finite
     if args.plot is not None:
+        inputs = [("--counters", args.counters)] + [("--profile", name) for name in args.profile or []]
+        check_not_input(args.plot, inputs, what="PNG plot")
         check_output_file(args.plot, force=args.force, suffixes=(".png",), what="PNG plot")
     return counters, reports
 
@@ -159,6 +162,8 @@ def check_netlist(args: argparse.Namespace) -> NetlistRequest:
         raise ParameterError(f"--rate-hz {args.rate_hz:g}: a row spikes at most once per read step of "
                              f"{drive.dt_s:g} s, so the rate must be in 0..{1 / drive.dt_s:g} Hz")
     n_steps = int(round(duration / drive.dt_s))
+    check_not_input(args.output, [("--weights", args.weights), ("--spikes", args.spikes), ("--profile", args.profile)],
+                    what="network folder" if args.network else "deck", folder=bool(args.network))
     for flag, path in (("--weights", args.weights), ("--spikes", args.spikes)):
         if path is not None:
             check_text(str(path), f"{flag} path")
@@ -218,12 +223,16 @@ def _check_spike_file(path: Path, rows: int, duration_s: float) -> None:
 def check_rtl_synth(args: argparse.Namespace) -> None:
     """``hwsim rtl synth``: the output file."""
     if args.out is not None:
+        from .rtl_tools import rtl_dir
+
+        check_not_input(args.out, [("(the Verilog sources)", rtl_dir())], what="cell counts file")
         check_output_file(args.out, force=args.force, suffixes=(".json",), what="cell counts file")
 
 
 def check_fmu_build(args: argparse.Namespace) -> tuple[NeuronParams, MemristorParams]:
     """``hwsim fmu build``: the device parameters and the output file."""
     neuron, memristor = device_params(args.params)
+    check_not_input(args.output, [("--params", args.params)], what="FMU")
     check_output_file(args.output, force=args.force, suffixes=(".fmu",), what="FMU")
     return neuron, memristor
 
@@ -273,10 +282,13 @@ def check_cosim(args: argparse.Namespace) -> tuple[NeuronParams, MemristorParams
     if args.stimulus is None and not args.crossbar and args.bias_a == 0.0:
         raise MemslamError("nothing drives the tiles: give --stimulus FILE.csv, --crossbar or --bias-a")
     neuron, memristor = device_params(args.params)
+    inputs = [("--fmu", f) for f in args.fmu] + [("--stimulus", args.stimulus), ("--params", args.params)]
+    check_not_input(args.output, inputs, what="results file")
     out = check_output_file(args.output, force=args.force, suffixes=(".json", ".csv"), what="results file")
     if args.spikes is not None:
+        check_not_input(args.spikes, inputs, what="spike file")
         spikes = check_output_file(args.spikes, force=args.force, suffixes=(".csv",), what="spike file")
-        if spikes.resolve() == out.resolve():
+        if resolved(spikes) == resolved(out):
             raise MemslamError(f"{args.spikes}: the spike file and the results file (-o) are the same file")
     h = neuron.dt_s if args.step_s is None else args.step_s
     steps = args.duration_s / h

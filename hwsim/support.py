@@ -22,7 +22,8 @@ Output (:mod:`hwsim.io`)
     memslam may replace with ``--force``; ``dumps_json`` refuses NaN and infinity.
 Guards (:mod:`hwsim.guard`)
     ``check_input_file`` and ``read_text`` (regular files, bounded size),
-    ``check_output_file``, ``check_output_folder``, ``probe_writable``; ``check_memory``,
+    ``check_output_file``, ``check_output_folder``, ``probe_writable``, ``check_not_input``
+    (no output is, holds or lies inside an input); ``check_memory``,
     ``check_disk`` and ``check_time`` refuse a job before it starts.
 CLI (:mod:`hwsim.cliargs`)
     ``Parser`` (one-line usage errors; ``Parser.commands`` names its subcommands),
@@ -36,8 +37,9 @@ from __future__ import annotations
 from .cliargs import Parser, add_budget_options, integer, number, run_command
 from .errors import (FMUError, MemslamError, MemslamWarning, ParameterError, RtlToolError, SpiceError,
                      StimulusError, Terminated, UsageError)
-from .guard import (check_disk, check_input_file, check_memory, check_output_file, check_output_folder,
-                    check_time, format_bytes, format_seconds, probe_writable, read_text)
+from .guard import (check_disk, check_input_file, check_memory, check_not_input, check_output_file,
+                    check_output_folder, check_time, format_bytes, format_seconds, probe_writable, read_text,
+                    resolved)
 from .io import (MARKER, atomic_dir, atomic_path, atomic_write_bytes, atomic_write_text, dumps_json,
                  folder_mode, is_memslam_folder)
 from .params import (check_bool, check_field, check_integer, check_number, check_vector3, load_toml_table,
@@ -55,6 +57,7 @@ __all__ = [
     "is_memslam_folder", "folder_mode", "dumps_json",
     # guards
     "check_input_file", "read_text", "check_output_file", "check_output_folder", "probe_writable",
+    "check_not_input", "resolved",
     "check_memory", "check_disk", "check_time", "format_bytes", "format_seconds",
     # CLI
     "Parser", "integer", "number", "add_budget_options", "run_command",

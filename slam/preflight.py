@@ -19,7 +19,8 @@ import os
 from pathlib import Path
 from typing import Any
 
-from hwsim.support import check_disk, check_memory, check_output_file, check_output_folder, check_time
+from hwsim.support import (check_disk, check_memory, check_not_input, check_output_file, check_output_folder,
+                           check_time, resolved)
 
 from .errors import InputError
 
@@ -88,6 +89,13 @@ def _check_flight(trajectory: str, sim, what: str, args: argparse.Namespace, con
     return traj
 
 
+def _inputs(args: argparse.Namespace) -> list[tuple[str, Any]]:
+    """The input paths of a slam command (flag, path), for :func:`hwsim.guard.check_not_input`
+    (a trajectory named T1..T6 names no file and is passed over)."""
+    return [(flag, getattr(args, name, None)) for flag, name in
+            (("--trajectory", "trajectory"), ("--dataset", "dataset"), ("--config", "config"))]
+
+
 def _seed(value: int) -> None:
     if value < 0:
         raise InputError(f"--seed must be >= 0, got {value}")
@@ -100,7 +108,9 @@ def check_simulate(args: argparse.Namespace):
     if args.out is None and args.plot is None:
         raise InputError("nothing to do: give --out DIR (a dataset folder) and/or --plot [PNG]")
     out = Path(args.out) if args.out is not None else None
+    inputs = _inputs(args)
     if out is not None:
+        check_not_input(out, inputs, what="dataset folder", folder=True)
         check_output_folder(out, force=args.force, what="dataset folder")
     config = (read_config(args.config) if args.config is not None else ConfigFile()).simulation_config()
     if not config.camera.enabled:
@@ -116,12 +126,13 @@ def check_simulate(args: argparse.Namespace):
     plot = None
     if args.plot is not None:
         if args.plot:
+            check_not_input(args.plot, inputs, what="PNG figure")
             plot = check_output_file(args.plot, force=args.force, suffixes=(".png",), what="PNG figure")
         elif out is None:
             plot = check_output_file(f"{traj.name}_trajectory.png", force=args.force, what="PNG figure")
         else:
             plot = out / "trajectory.png"   # inside the new folder
-        if out is not None and plot.resolve().parent == out.resolve().parent and plot.name == out.name:
+        if out is not None and resolved(plot).parent == resolved(out).parent and plot.name == out.name:
             raise InputError(f"{plot}: the figure and the dataset folder have the same name")
     return config, plot
 
@@ -139,14 +150,13 @@ def check_run(args: argparse.Namespace):
                          f"--dataset {args.dataset} name two flights")
     if not args.dataset and not args.trajectory:
         raise InputError("give --trajectory T1..T6|FILE or --dataset DIR")
+    check_not_input(args.out, _inputs(args), what="run folder", folder=True)
     out = check_output_folder(args.out, force=args.force, what="run folder")
     tables = read_config(args.config) if args.config else ConfigFile()
     config = tables.ratslam_config()
     if args.router:
         config = with_router(config, args.router)
     if args.dataset:
-        if Path(args.dataset).resolve() == out.resolve():
-            raise InputError(f"{args.out}: the output folder is the dataset folder")
         net_memory, per_frame = network_budget(config)
         check_memory(net_memory, f"{args.config or 'the default config'}: its pose cells and local view",
                      args.max_memory_gb)
@@ -192,6 +202,7 @@ def check_compare(args: argparse.Namespace) -> dict | None:
     from .runs import normalise_params
 
     _seed(args.seed)
+    check_not_input(args.out, _inputs(args), what="compare folder", folder=True)
     out = check_output_folder(args.out, force=args.force, what="compare folder")
     tables = _config_tables(args.config)
     cfg_tables, sim_tables = split_config(tables)
@@ -258,6 +269,7 @@ def check_stats(args: argparse.Namespace) -> dict | None:
     if args.runs > MAX_RUNS:
         raise InputError(f"--runs {args.runs}: more than {MAX_RUNS} runs in one command")
     plan = _run_plan(stats_params(args.trajectory, args.runs, args.seed0, cfg_tables, sim_tables))
+    check_not_input(args.out, _inputs(args), what="results folder")
     check_results_folder(args.out)
     _runs_budget(plan, args, f"slam stats -t {args.trajectory} --runs {args.runs}")
     return tables
@@ -299,6 +311,8 @@ def check_sweep(args: argparse.Namespace) -> dict | None:
         raise InputError(f"--values x --seeds: {len(values)} x {args.seeds} runs, more than {MAX_RUNS} in one command")
     all_runs, _, _ = sweep_params(axis, values, args.seeds, args.trajectory, args.seed0, tables)
     plan = _run_plan(all_runs)
+    check_not_input(args.out, _inputs(args) + [("--profile", name) for name in args.profile or []],
+                    what="results folder")
     check_results_folder(args.out)
     _runs_budget(plan, args, f"slam sweep -t {args.trajectory} --axis {args.axis}")
     return tables

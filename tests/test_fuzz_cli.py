@@ -46,7 +46,8 @@ FUZZ_SEED = os.environ.get("MEMSLAM_FUZZ_SEED")
 RAN: collections.Counter = collections.Counter()
 #: examples per command (their sum is the suite's size; at least 200 must run)
 EXAMPLES = {"validate": 25, "figures": 20, "report": 30, "profiles": 8, "netlist": 40, "rtl synth": 12,
-            "fmu build": 15, "cosim": 30, "simulate": 30, "run": 30, "compare": 15, "stats": 20, "sweep": 20}
+            "fmu build": 15, "cosim": 30, "simulate": 30, "run": 30, "compare": 15, "stats": 20, "sweep": 20,
+            "outputs": 40}
 
 
 def fuzz(command: str):
@@ -72,6 +73,11 @@ class Case:
 def run_case(command: str, case: Case, setup=None) -> None:
     """Run ``case`` in a fresh folder: refused, naming its input, leaving the folder as it was."""
     RAN[command] += 1
+    run_case_as(command, case, setup)
+
+
+def run_case_as(command: str, case: Case, setup=None) -> None:
+    """:func:`run_case` without counting the case (its caller counts it)."""
     main, prog = (slam_main, "slam") if command in ("simulate", "run", "compare", "stats", "sweep") \
         else (hwsim_main, "hwsim")
     with tempfile.TemporaryDirectory(prefix="memslam-fuzz-") as d, chdir(d), no_work():
@@ -847,6 +853,80 @@ SWEEP = ["sweep", "-t", "T1", "-a", "noise_scale", "-v", "0.5,1", "--seeds", "1"
 ))
 def test_fuzz_sweep(case):
     run_with_paths("sweep", case)
+
+
+# ---------------------------------------------------------------------------------------
+# An output that resolves to an input (issue 33): the same path, a link to it, a folder
+# that holds it, a path inside an input folder; with or without --force
+
+_INPUT_FILES = {"w.csv": b"1,0\n0,1\n", "s.csv": b"time_s,row\n0.001,0\n", "st.csv": b"time_s,n0\n0,1e-6\n",
+                "p.toml": b"[neuron]\nc_f = 1e-6\n", "c.json": json.dumps(GOOD_COUNTERS).encode(),
+                "f.tum": b"0 0 0 1 0 0 0 1\n1 0.1 0 1 0 0 0 1\n", "c.toml": b"[simulation.camera]\nwidth_px = 32\n",
+                **FMU}
+#: (command line with OUT for the output, the input it names, its flag, the output's suffix)
+_FILE_OUTPUTS = [
+    (["netlist", "--rows", "2", "--cols", "2", "--weights", "w.csv", "-o", "OUT"], "w.csv", "--weights", ".cir"),
+    (["netlist", "--rows", "2", "--cols", "2", "--spikes", "s.csv", "-o", "OUT"], "s.csv", "--spikes", ".cir"),
+    (["report", "--counters", "c.json", "--plot", "OUT"], "c.json", "--counters", ".png"),
+    (["fmu", "build", "--params", "p.toml", "-o", "OUT"], "p.toml", "--params", ".fmu"),
+    (["cosim", "--fmu", "t.fmu", "--duration-s", "0.01", "--stimulus", "st.csv", "-o", "OUT"], "st.csv",
+     "--stimulus", ".csv"),
+    (["cosim", "--fmu", "t.fmu", "--duration-s", "0.01", "--bias-a", "1e-6", "-o", "r.json", "--spikes", "OUT"],
+     "t.fmu", "--fmu", ".csv"),
+    (["simulate", "-t", "f.tum", "--plot", "OUT"], "f.tum", "--trajectory", ".png"),
+    (["simulate", "-t", "T1", "-c", "c.toml", "--out", "OUT"], "c.toml", "--config", ""),
+    (["stats", "-t", "f.tum", "--runs", "2", "--out", "OUT"], "f.tum", "--trajectory", ""),
+]
+#: (command line with OUT for a folder output, the input inside it, its flag)
+_FOLDER_OUTPUTS = [
+    (["netlist", "--network", "3x3x3", "--spikes", "OUT/s.csv", "-o", "OUT"], "s.csv", "--spikes"),
+    (["figures", "--params", "OUT/p.toml", "--out", "OUT"], "p.toml", "--params"),
+    (["simulate", "-t", "OUT/f.tum", "--out", "OUT"], "f.tum", "--trajectory"),
+    (["run", "-t", "OUT/f.tum", "--out", "OUT"], "f.tum", "--trajectory"),
+    (["run", "-t", "T1", "-c", "OUT/c.toml", "--out", "OUT"], "c.toml", "--config"),
+    (["compare", "-t", "OUT/f.tum", "--out", "OUT"], "f.tum", "--trajectory"),
+]
+
+
+def _output_case(item) -> tuple[Case, list[tuple[str, str, str]]]:
+    """(the case, the links to make: kind, link, target)."""
+    kind, force, name = item[:3]
+    if kind == "file":
+        argv, target, flag, suffix = _FILE_OUTPUTS[item[3]]
+        how = item[4]
+        force = [] if argv[0] == "stats" else force   # a results folder is resumed: no --force
+        out = target if how == "same" or not suffix else f"{name}{suffix}"
+        links = [] if out == target else [(how, out, target)]
+        return Case([out if a == "OUT" else a for a in argv] + force, dict(_INPUT_FILES), (out, flag)), links
+    argv, inside, flag = _FOLDER_OUTPUTS[item[3]]
+    files = {k: v for k, v in _INPUT_FILES.items() if k != inside}
+    files.update({f"{name}/.memslam": b"x", f"{name}/{inside}": _INPUT_FILES[inside]})
+    argv = [a.replace("OUT", name) for a in argv]
+    return Case(argv + force, files, (name, f"{flag} {name}/{inside}")), []
+
+
+OUTPUT_CASES = st.one_of(
+    st.tuples(st.just("file"), st.sampled_from([[], ["--force"]]), WORD.map(lambda w: f"o{w}"),
+              st.integers(0, len(_FILE_OUTPUTS) - 1), st.sampled_from(["same", "symlink", "hard"])),
+    st.tuples(st.just("folder"), st.sampled_from([[], ["--force"]]), WORD.map(lambda w: f"o{w}"),
+              st.integers(0, len(_FOLDER_OUTPUTS) - 1), st.just("holds")),
+).map(_output_case)
+
+
+@fuzz("outputs")
+@given(OUTPUT_CASES)
+def test_fuzz_outputs_are_never_inputs(case_links):
+    case, links = case_links
+
+    def setup(root):
+        for how, link, target in links:
+            if how == "hard":
+                os.link(root / target, root / link)
+            else:
+                os.symlink(target, root / link)
+
+    RAN["outputs"] += 1
+    run_case_as(case.argv[0], case, setup)
 
 
 def test_zz_the_suite_ran_at_least_200_cases():

@@ -594,3 +594,113 @@ def test_the_euler_reference_path_runs():
     from hwsim import simulate_neuron
 
     simulate_neuron(np.full(5, 1.5e-6), dt_s=1e-3, method="euler")
+
+
+# ---------------------------------------------------------------------------------------
+# Issue 33: an output that resolves to an input is refused, with or without --force, and
+# nothing fed in changes on disk
+
+def _memslam_folder(path: Path) -> Path:
+    path.mkdir()
+    (path / ".memslam").write_text("memslam output folder\n")
+    return path
+
+
+def test_a_run_folder_that_holds_its_dataset_is_refused_even_with_force(work, dataset):
+    res = _memslam_folder(work / "res")
+    shutil.copytree(dataset, res / "ds")
+    sl(work, "run", "--dataset", "res/ds", "--out", "res", "--force", names=("res", "--dataset res/ds", "holds"))
+    sl(work, "run", "--dataset", "res/ds", "--out", "res/ds", "--force", names=("--dataset res/ds", "is the input"))
+    sl(work, "run", "--dataset", "res/ds", "--out", "res/ds/run", names=("--dataset res/ds", "inside"))
+    (work / "link").symlink_to("res")   # through a link, the same folder
+    sl(work, "run", "--dataset", "res/ds", "--out", "link", "--force", names=("link", "--dataset res/ds"))
+
+
+@pytest.mark.parametrize("argv, names", [
+    (["simulate", "-t", "res/flight.tum", "--out", "res", "--force"], ("--trajectory res/flight.tum", "holds")),
+    (["simulate", "-t", "tiny.tum", "-c", "res/c.toml", "--out", "res", "--force"], ("--config res/c.toml",)),
+    (["run", "-t", "res/flight.tum", "--out", "res", "--force"], ("--trajectory res/flight.tum",)),
+    (["compare", "-t", "T1", "-c", "res/c.toml", "--out", "res", "--force"], ("--config res/c.toml",)),
+    (["simulate", "-t", "tiny.tum", "--out", "tiny.tum", "--force"], ("--trajectory tiny.tum", "is the input")),
+    (["stats", "-t", "T1", "--runs", "2", "-c", "run.toml", "--out", "run.toml"], ("--config run.toml",)),
+    (["sweep", "-t", "tiny.tum", "-a", "noise_scale", "-v", "1", "--seeds", "1", "--out", "tiny.tum"],
+     ("--trajectory tiny.tum",)),
+])
+def test_slam_outputs_never_replace_their_inputs(work, argv, names):
+    res = _memslam_folder(work / "res")
+    (res / "flight.tum").write_text(TINY_TUM)
+    (res / "c.toml").write_text(SMALL_SIM)
+    sl(work, *argv, names=names)
+
+
+def _link(work: Path, kind: str, target: str, name: str) -> str:
+    (os.link if kind == "hard" else os.symlink)(work / target if kind == "hard" else target, work / name)
+    return name
+
+
+@pytest.mark.parametrize("kind", ["same", "symlink", "hard"])
+@pytest.mark.parametrize("argv, target, names", [
+    (["netlist", "--rows", "2", "--cols", "2", "--weights", "w.csv", "-o", "OUT", "--force"], "w.csv", ("--weights",)),
+    (["netlist", "--rows", "2", "--cols", "2", "--spikes", "s.csv", "-o", "OUT", "--force"], "s.csv", ("--spikes",)),
+    (["report", "--counters", "c.json", "--plot", "OUT", "--force"], "c.json", ("--counters",)),
+    (["fmu", "build", "--params", "p.toml", "-o", "OUT", "--force"], "p.toml", ("--params",)),
+    (["cosim", "--fmu", "t.fmu", "--duration-s", "0.01", "--stimulus", "s.csv", "-o", "r.json", "--spikes", "OUT",
+      "--force"], "s.csv", ("--stimulus",)),
+    (["cosim", "--fmu", "t.fmu", "--duration-s", "0.01", "--stimulus", "s.csv", "-o", "OUT", "--force"], "s.csv",
+     ("--stimulus",)),
+])
+def test_hwsim_outputs_never_replace_their_inputs(work, kind, argv, target, names):
+    import zipfile
+
+    with zipfile.ZipFile(work / "t.fmu", "w") as z:
+        z.writestr("modelDescription.xml", "<fmiModelDescription/>")
+    (work / "w.csv").write_text("1,0\n0,1\n")
+    (work / "s.csv").write_text("time_s,row\n0.001,0\n" if argv[0] == "netlist" else "time_s,n0\n0,1e-6\n")
+    (work / "p.toml").write_text("[neuron]\nc_f = 1e-6\n")
+    suffix = {"report": ".png", "fmu": ".fmu"}.get(argv[0], ".csv" if "--spikes" in argv[-3:] else ".cir")
+    out = target if kind == "same" else _link(work, kind, target, "out" + suffix)
+    hw(work, *[out if a == "OUT" else a for a in argv], names=(out, *names))
+
+
+def test_folders_of_hwsim_never_hold_or_lie_in_their_inputs(work, monkeypatch):
+    net = _memslam_folder(work / "net")
+    (net / "s.csv").write_text("time_s,row\n0.001,0\n")
+    hw(work, "netlist", "--network", "3x3x3", "--spikes", "net/s.csv", "-o", "net", "--force",
+       names=("net", "--spikes net/s.csv", "holds"))
+    figs = _memslam_folder(work / "figs")
+    (figs / "p.toml").write_text("[neuron]\nc_f = 1e-6\n")
+    hw(work, "figures", "--params", "figs/p.toml", "--out", "figs", "--force", names=("figs", "--params figs/p.toml"))
+    rtl = work / "rtl"
+    rtl.mkdir()
+    (rtl / "event_router.v").write_text("module event_router; endmodule\n")
+    monkeypatch.setenv("MEMSLAM_RTL", str(rtl))
+    hw(work, "rtl", "synth", "--out", "rtl/cells.json", names=("rtl/cells.json", "inside", "Verilog"))
+
+
+def test_a_forced_run_replaces_its_output_and_no_input(tmp_path):
+    (tmp_path / "w.csv").write_text("1,0\n0,1\n")
+    (tmp_path / "t.cir").write_text("* an old deck\n")
+    before = snapshot(tmp_path)
+    with chdir(tmp_path):
+        code, _, err = call(hwsim, ["netlist", "--rows", "2", "--cols", "2", "--weights", "w.csv", "-o", "t.cir",
+                                    "--force"])
+    assert code == 0, err
+    after = snapshot(tmp_path)
+    assert {k for k in before if before[k] != after.get(k)} == {"t.cir"} and set(after) == set(before)
+
+
+@pytest.mark.parametrize("main, prog, argv", [
+    (slam, "slam", ["run", "-t", "T1", "--out", "loop"]),
+    (slam, "slam", ["simulate", "-t", "tiny.tum", "--out", "loop"]),
+    (slam, "slam", ["stats", "-t", "T1", "--runs", "2", "--out", "loop"]),
+    (hwsim, "hwsim", ["netlist", "--network", "3x3x3", "-o", "loop"]),
+    (hwsim, "hwsim", ["netlist", "--rows", "2", "--cols", "2", "-o", "loop"]),
+    (hwsim, "hwsim", ["figures", "--out", "loop"]),
+    (hwsim, "hwsim", ["report", "--counters", "c.json", "--plot", "loop.png"]),
+    (hwsim, "hwsim", ["report", "--counters", "loop.json"]),
+])
+def test_an_output_or_input_that_is_a_symlink_loop(work, main, prog, argv):
+    (work / "loop").symlink_to("loop")
+    (work / "loop.png").symlink_to("loop.png")
+    (work / "loop.json").symlink_to("loop.json")
+    refused(main, argv, prog, "loop", root=work)
