@@ -499,6 +499,8 @@ class Crossbar:
         tile_keys = self.tiles[:, 0] * self.n_tile_cols + self.tiles[:, 1]
         cell_tile = np.searchsorted(tile_keys, (cell_row // R) * self.n_tile_cols + cell_col // C)
         local_r, local_c = cell_row % R, cell_col % C
+        order = np.argsort(cell_tile, kind="stable")
+        bounds = np.searchsorted(cell_tile[order], np.arange(self.n_tiles + 1))
         gp_out, gm_out = np.empty_like(self.gp_s), np.empty_like(self.gm_s)
         ii, jj = np.arange(R)[:, None], np.arange(C)[None, :]
         step = max(1, chunk_cells // (R * C))
@@ -509,7 +511,7 @@ class Crossbar:
                        & ((tc[:, None, None] * C + jj) < self.n_out))
             gp = np.where(present, self.g_min_s, 0.0)
             gm = gp.copy()
-            sel = (cell_tile >= t0) & (cell_tile < t1)
+            sel = order[bounds[t0]:bounds[t1]]
             at = (cell_tile[sel] - t0, local_r[sel], local_c[sel])
             gp[at], gm[at] = self.gp_s[sel], self.gm_s[sel]
             gp_eff, gm_eff = cell_columns(effective_conductance(device_columns(gp, gm), r_ohm))

@@ -52,10 +52,18 @@ def cell_columns(g: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[n
 
 def share_apply(x: NDArray[np.float64]) -> NDArray[np.float64]:
     """L x over the last two axes (rows, device columns): the segments each pair of devices
-    shares, weighting ``x``. Row wire: sum_{s <= p} sum_{p' >= s} x_p' (a suffix sum, then a
-    prefix sum); column line: sum_{s >= i} sum_{i' <= s} x_i' (a prefix sum, then a suffix sum)."""
-    row = np.cumsum(np.cumsum(x[..., ::-1], axis=-1)[..., ::-1], axis=-1)
-    col = np.cumsum(np.cumsum(x, axis=-2)[..., ::-1, :], axis=-2)[..., ::-1, :]
+    shares, weighting ``x``. Row wire: sum_p' (min(p, p') + 1) x_p' = sum_{p' <= p} (p' + 1) x_p'
+    + (p + 1) sum_{p' > p} x_p'; column line: sum_i' (R - max(i, i')) x_i' = sum_{i' >= i}
+    (R - i') x_i' + (R - i) sum_{i' < i} x_i' (forward running sums only)."""
+    n_rows, n_dev = x.shape[-2], x.shape[-1]
+    p1 = np.arange(1, n_dev + 1, dtype=np.float64)
+    run = np.cumsum(x, axis=-1)
+    row = np.cumsum(x * p1, axis=-1) + p1 * (run[..., -1:] - run)
+    ri = (n_rows - np.arange(n_rows, dtype=np.float64))[:, None]
+    weighted = x * ri
+    run_w = np.cumsum(weighted, axis=-2)
+    run_x = np.cumsum(x, axis=-2)
+    col = (run_w[..., -1:, :] - run_w + weighted) + ri * (run_x - x)
     return row + col
 
 
