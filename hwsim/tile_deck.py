@@ -16,6 +16,9 @@ The circuit of a tile of R rows x C columns:
   the column's neuron receives gain x (I+ - I-) from a current-controlled current source;
 - one MLIF neuron per column (``netlists/mlif_neuron.lib``), its reset switch driven by a
   comparator so that ngspice closes it at the threshold crossing itself.
+- optionally, the row and column wires as one resistor per device segment
+  (docs/devices.md#wire-resistance), and each column's neuron with its own C, V_th, M0,
+  R_ON, R_OFF (a neuron mismatch, docs/devices.md#neuron-mismatch).
 
 What ngspice spends its time on (measured, ``benchmarks/bench_tile_spice.py``): evaluating
 the crossbar's 2 R C devices at every Newton iteration (ngspice cannot skip an idle

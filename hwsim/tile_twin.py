@@ -6,6 +6,11 @@ threshold), so each device's flux is tracked and its charge taken from the close
 of eqs. (6) and (11): with M^2 = 2 k phi + M0^2, dq = dphi / M = dM / k, so a read
 delivers q = (M_after - M_before) / k (Delta phi / R_ON once the device is at R_ON).
 
+With wire resistance the columns deliver the crossbar's IR-drop model and the devices move
+by their exact voltages in the resistive tile (docs/devices.md#wire-resistance); with a
+neuron mismatch the columns' neurons are an MLIFPopulation with that mismatch
+(docs/devices.md#neuron-mismatch), the same cells as the SPICE tile's.
+
 References
 ----------
 Pirozzo et al. 2025, eqs. (1), (6), (11).
@@ -110,6 +115,16 @@ def _wired_step(phi: NDArray, m0: NDArray, active: NDArray, dphi_sub: NDArray, m
     return q_sub, bound_q, read_j
 
 
+def _check_offset(input_offset_a: ArrayLike | None, shape: tuple[int, int]) -> NDArray[np.float64] | None:
+    """``input_offset_a`` as finite float64 of ``shape`` (steps x cols), or None."""
+    if input_offset_a is None:
+        return None
+    offset = np.asarray(input_offset_a, dtype=np.float64)
+    if offset.shape != shape or not np.all(np.isfinite(offset)):
+        raise ParameterError(f"input_offset_a: expected finite values of shape {shape}, got {offset.shape}")
+    return offset
+
+
 def simulate_tile_behavioural(gp_s: ArrayLike, gm_s: ArrayLike, counts: ArrayLike, *,
                               drive: TileDrive | None = None, neuron: NeuronParams | None = None,
                               memristor: MemristorParams | None = None, read_disturb: bool = True,
@@ -154,12 +169,7 @@ def simulate_tile_behavioural(gp_s: ArrayLike, gm_s: ArrayLike, counts: ArrayLik
     dphi_sub = d.v_read_v * np.diff(edges)
     pop = MLIFPopulation(gp.shape[1], n, m, method="exact", backend="numpy", mismatch=mismatch)
     n_steps, n_cols = c.shape[0], gp.shape[1]
-    offset = None
-    if input_offset_a is not None:
-        offset = np.asarray(input_offset_a, dtype=np.float64)
-        if offset.shape != (n_steps, n_cols) or not np.all(np.isfinite(offset)):
-            raise ParameterError(f"input_offset_a: expected finite values of shape {(n_steps, n_cols)}, "
-                                 f"got {offset.shape}")
+    offset = _check_offset(input_offset_a, (n_steps, n_cols))
     i_col = np.zeros((n_steps, n_cols))
     bound = np.zeros((n_steps, n_cols)) if wire > 0 else None
     read_j = 0.0

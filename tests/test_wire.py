@@ -264,6 +264,13 @@ def test_behavioural_tile_with_wires_is_the_crossbar_read():
     assert res.wire_bound_a[0] == pytest.approx(b[0::2] + b[1::2], rel=drift + 1e-9)
     with pytest.raises(ParameterError, match="wire_ohm"):
         simulate_tile_behavioural(gp, gm, counts, drive=drive, wire_ohm=-1.0)
+    with pytest.raises(ParameterError, match="input_offset_a"):
+        simulate_tile_behavioural(gp, gm, counts, drive=drive, input_offset_a=np.zeros((12, 4)))
+    # an offset moves what the neurons see, not the column currents
+    shifted = simulate_tile_behavioural(gp, gm, counts, drive=drive, wire_ohm=r_ohm,
+                                        input_offset_a=np.full((12, 5), 1e-6))
+    assert np.array_equal(shifted.column_current_a, res.column_current_a)
+    assert shifted.neuron.source_j != res.neuron.source_j
 
 
 # --- SPICE Monte Carlo: devices, wires and neuron mismatch drawn per case -----------------------------------
