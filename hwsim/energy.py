@@ -30,6 +30,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 import tomllib
 from dataclasses import asdict, dataclass, field, fields
 from importlib import resources
@@ -188,8 +189,13 @@ _INT_COUNTS = ("n_tiles", "tile_rows", "tile_cols", "steps", "n_neurons", "row_a
                "cell_reads", "column_integrations", "synaptic_events", "output_spikes", "polarity_toggles")
 _FLOAT_COUNTS = ("read_conductance_s", "neuron_c_f", "neuron_source_j", "neuron_memristor_j",
                  "neuron_reset_j")
-#: what a version-2 counters file must hold per network (``spikes`` may be null: not counted)
-_REQUIRED_COUNTS = _INT_COUNTS + ("spikes",) + _FLOAT_COUNTS
+#: what a counters file must hold per network, by version: every count memslam writes
+#: (version 1 had no ``spikes``; in version 2 they may be null: not counted). A count left
+#: out is not a count of zero: it is refused by name, never priced as nothing
+_REQUIRED_COUNTS = {1: _INT_COUNTS + _FLOAT_COUNTS, 2: _INT_COUNTS + ("spikes",) + _FLOAT_COUNTS}
+#: the shortest duration a counters file may give: the smallest normal double (2.2e-308 s);
+#: a subnormal one (5e-324 s) turns every power into infinity
+MIN_DURATION_S = sys.float_info.min
 
 
 _MAX_COUNT = 2**63 - 1   # what a hardware counter of 64 bits holds
@@ -324,6 +330,13 @@ def counters_from_dict(data: Any, source: str = "counters") -> RunCounters:
     for key in ("duration_s", "networks"):
         if key not in data:
             raise ParameterError(f"{source}: missing key {key!r}")
+    try:
+        duration_s = check_number(data["duration_s"], "duration_s", positive=True)
+    except ParameterError as exc:
+        raise ParameterError(f"{source}: {exc}") from None
+    if duration_s < MIN_DURATION_S:
+        raise ParameterError(f"{source}: duration_s = {duration_s!r} s is subnormal (below {MIN_DURATION_S:.3g} s): "
+                             "every power of the report would be infinite")
     if not isinstance(data["networks"], dict):
         raise ParameterError(f"{source}: \"networks\" must be an object of network name -> counters")
     known = {f.name for f in fields(NetworkCounters)}
@@ -334,15 +347,17 @@ def counters_from_dict(data: Any, source: str = "counters") -> RunCounters:
         unknown = sorted((set(d) - known) | (set(d) & {"spikes"} if version == 1 else set()))
         if unknown:
             raise ParameterError(f"{source}: network {name!r}: unknown counter {unknown[0]!r}")
-        missing = [k for k in _REQUIRED_COUNTS if k not in d] if version >= 2 else []
+        missing = [k for k in _REQUIRED_COUNTS[version] if k not in d]
         if missing:  # a count left out is not a count of zero
-            raise ParameterError(f"{source}: network {name!r}: missing counter {missing[0]!r}")
+            raise ParameterError(f"{source}: network {name!r}: missing counter {missing[0]!r} (a count left out "
+                                 f"is not a count of zero; version {version} files hold {len(_REQUIRED_COUNTS[version])} "
+                                 "counters per network)")
         try:
             nets[str(name)] = NetworkCounters(**d)
         except ParameterError as exc:
             raise ParameterError(f"{source}: network {name!r}: {exc}") from None
     try:
-        return RunCounters(duration_s=data["duration_s"], networks=nets)
+        return RunCounters(duration_s=duration_s, networks=nets)
     except ParameterError as exc:
         raise ParameterError(f"{source}: {exc}") from None
 

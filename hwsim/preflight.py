@@ -129,7 +129,7 @@ def check_report(args: argparse.Namespace):
     from .report import build_reports
 
     counters = load_counters(args.counters)
-    reports = build_reports(counters, args.profile)  # every profile loaded, every energy checked finite
+    reports = build_reports(counters, args.profile, str(args.counters))  # every profile loaded, every energy finite
     if args.plot is not None:
         inputs = [("--counters", args.counters)] + [("--profile", name) for name in args.profile or []]
         check_not_input(args.plot, inputs, what="PNG plot")
@@ -162,6 +162,9 @@ def check_netlist(args: argparse.Namespace) -> NetlistRequest:
         raise ParameterError(f"--rate-hz {args.rate_hz:g}: a row spikes at most once per read step of "
                              f"{drive.dt_s:g} s, so the rate must be in 0..{1 / drive.dt_s:g} Hz")
     n_steps = int(round(duration / drive.dt_s))
+    if n_steps < 1:
+        raise ParameterError(f"--duration-s {duration:g}: shorter than one read step of {drive.dt_s:g} s: the deck "
+                             "would simulate nothing")
     check_not_input(args.output, [("--weights", args.weights), ("--spikes", args.spikes), ("--profile", args.profile)],
                     what="network folder" if args.network else "deck", folder=bool(args.network))
     for flag, path in (("--weights", args.weights), ("--spikes", args.spikes)):
@@ -250,9 +253,10 @@ def check_fmu_file(path: str | Path) -> Path:
 MAX_NEURON_CURRENT_A = 1.0
 
 
-def check_stimulus_file(path: str | Path) -> None:
+def check_stimulus_file(path: str | Path) -> float:
     """A stimulus CSV as ``hwsim cosim`` reads it (header, numbers, times), currents within
-    +-:data:`MAX_NEURON_CURRENT_A`; its column count is matched to the FMUs when they load."""
+    +-:data:`MAX_NEURON_CURRENT_A`; its column count is matched to the FMUs when they load.
+    Returns its largest current (A)."""
     from .cosim import read_stimulus
     from .guard import read_text
 
@@ -266,6 +270,7 @@ def check_stimulus_file(path: str | Path) -> None:
     if big.size:
         raise MemslamError(f"{path}: data row {big[0] + 1} drives a neuron with more than "
                            f"{MAX_NEURON_CURRENT_A:g} A: currents are in amperes (1.5e-6 for 1.5 uA)")
+    return float(per_tile[0].max()) if per_tile[0].size else 0.0
 
 
 def check_cosim(args: argparse.Namespace) -> tuple[NeuronParams, MemristorParams]:
@@ -274,13 +279,20 @@ def check_cosim(args: argparse.Namespace) -> tuple[NeuronParams, MemristorParams
         check_fmu_file(f)
     if args.tiles is not None and len(args.fmu) != 1:
         raise MemslamError("--tiles instantiates one FMU several times: give a single --fmu")
-    if args.stimulus is not None:
-        check_stimulus_file(args.stimulus)
+    peak_a = check_stimulus_file(args.stimulus) if args.stimulus is not None else 0.0
     if abs(args.bias_a) > MAX_NEURON_CURRENT_A:
         raise MemslamError(f"--bias-a {args.bias_a:g}: more than {MAX_NEURON_CURRENT_A:g} A per neuron "
                            "(currents are in amperes: 1.5e-6 for 1.5 uA)")
     if args.stimulus is None and not args.crossbar and args.bias_a == 0.0:
         raise MemslamError("nothing drives the tiles: give --stimulus FILE.csv, --crossbar or --bias-a")
+    if not args.crossbar and not peak_a + args.bias_a > 0:
+        # a neuron integrates towards a positive threshold from rest: without a positive
+        # current none can fire, and a run of 0 spikes would be priced as a result
+        parts = [f"--stimulus {args.stimulus} (largest current {peak_a:g} A)"] if args.stimulus is not None else []
+        if args.bias_a or not parts:
+            parts.append(f"--bias-a {args.bias_a:g}")
+        raise MemslamError(f"{' with '.join(parts)}: no neuron is ever driven by a positive current, so none can spike: "
+                           "nothing would be counted")
     neuron, memristor = device_params(args.params)
     inputs = [("--fmu", f) for f in args.fmu] + [("--stimulus", args.stimulus), ("--params", args.params)]
     check_not_input(args.output, inputs, what="results file")
@@ -292,6 +304,9 @@ def check_cosim(args: argparse.Namespace) -> tuple[NeuronParams, MemristorParams
             raise MemslamError(f"{args.spikes}: the spike file and the results file (-o) are the same file")
     h = neuron.dt_s if args.step_s is None else args.step_s
     steps = args.duration_s / h
+    if round(steps) < 1:
+        raise ParameterError(f"--duration-s {args.duration_s:g}: shorter than one communication step of {h:g} s "
+                             "(--step-s, or the neuron's dt_s): nothing would be simulated")
     tiles = args.tiles or len(args.fmu)
     # per step and tile: spikes and 4 energies (8 bytes each) and the JSON text of the step;
     # the FMUs' neuron count is not known before they are loaded: 4096 cells at most per tile

@@ -30,11 +30,21 @@ ANCHORS = (
 )
 
 
-def build_reports(counters: RunCounters, profiles: Sequence[str] | None = None) -> list[EnergyReport]:
-    """Price ``counters`` under each profile (names or .toml paths; all shipped ones if None)."""
+def build_reports(counters: RunCounters, profiles: Sequence[str] | None = None,
+                  source: str = "counters") -> list[EnergyReport]:
+    """Price ``counters`` under each profile (names or .toml paths; all shipped ones if None).
+
+    A report whose average power is not finite (a duration too short for its energy) is an
+    error naming ``source``'s ``duration_s``: a report prices what it was asked to, or nothing.
+    """
     names = list(dict.fromkeys(profiles)) if profiles else builtin_profiles()
     loaded = [load_profile(n) for n in names]  # every name checked before any work
-    return [energy_report(counters, p) for p in loaded]
+    reports = [energy_report(counters, p) for p in loaded]
+    for r in reports:
+        if not math.isfinite(r.average_power_w):
+            raise ParameterError(f"{source}: duration_s = {counters.duration_s!r} s: the average power under "
+                                 f"profile {r.profile!r} ({r.total_energy_j:.3g} J over it) is not a finite number")
+    return reports
 
 
 def report_rows(reports: Sequence[EnergyReport]) -> list[tuple[str, str, list[float]]]:

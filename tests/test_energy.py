@@ -168,8 +168,14 @@ def test_counters_json_round_trip(tmp_path):
 
 
 def _doc(**over):
-    d = {"format": "memslam-counters", "version": 1, "duration_s": 1.0,
-         "networks": {"a": {"steps": 10, "n_neurons": 5, "synaptic_events": 3, "output_spikes": 2}}}
+    whole = dict.fromkeys(("n_tiles", "tile_rows", "tile_cols", "row_activations", "cell_reads",
+                           "column_integrations", "polarity_toggles", "read_conductance_s", "neuron_c_f",
+                           "neuron_source_j", "neuron_memristor_j", "neuron_reset_j"), 0)
+    whole.update(steps=10, n_neurons=5, synaptic_events=3, output_spikes=2)
+    d = {"format": "memslam-counters", "version": 1, "duration_s": 1.0,   # a whole version-1 file
+         "networks": {"a": dict(whole)}}
+    if isinstance(over.get("networks"), dict):   # a network's bad counter, in a file that holds every other one
+        over["networks"] = {k: {**whole, **v} if isinstance(v, dict) else v for k, v in over["networks"].items()}
     d.update(over)
     return d
 

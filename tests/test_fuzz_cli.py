@@ -390,10 +390,12 @@ def test_fuzz_figures(case):
     run_with_paths("figures", case)
 
 
-GOOD_COUNTERS = {"format": "memslam-counters", "version": 1, "duration_s": 1.0,
-                 "networks": {"a": {"n_tiles": 1, "steps": 100, "n_neurons": 8, "row_activations": 3,
-                                    "cell_reads": 24, "synaptic_events": 24, "output_spikes": 5,
-                                    "read_conductance_s": 0.01, "neuron_c_f": 9e-7, "neuron_source_j": 1e-9}}}
+GOOD_COUNTERS = {"format": "memslam-counters", "version": 1, "duration_s": 1.0,   # a whole version-1 file
+                 "networks": {"a": {"n_tiles": 1, "tile_rows": 64, "tile_cols": 64, "steps": 100, "n_neurons": 8,
+                                    "row_activations": 3, "cell_reads": 24, "column_integrations": 3,
+                                    "synaptic_events": 24, "output_spikes": 5, "polarity_toggles": 0,
+                                    "read_conductance_s": 0.01, "neuron_c_f": 9e-7, "neuron_source_j": 1e-9,
+                                    "neuron_memristor_j": 0.0, "neuron_reset_j": 0.0}}}
 _COUNTER_KEYS = list(GOOD_COUNTERS["networks"]["a"])
 
 
@@ -410,6 +412,16 @@ def _counters_with(path: tuple, value) -> bytes:
 
 
 _DELETE = object()
+
+
+def _counters_without(key: str, version: int) -> bytes:
+    """A counters file of ``version`` (2: with its spikes) whose network lacks ``key``."""
+    doc = json.loads(json.dumps(GOOD_COUNTERS))
+    doc["version"] = version
+    if version == 2:
+        doc["networks"]["a"]["spikes"] = 5
+    del doc["networks"]["a"][key]
+    return json.dumps(doc).encode("utf-8")
 BAD_COUNTERS = st.one_of(
     st.sampled_from([b"{", b"[]", b"3", b'"x"', b"null", b"{}", b'{"format": 1}', b"[" * 5000 + b"]" * 5000,
                      b'{"format": "memslam-counters", "version": 1, "duration_s": NaN, "networks": {}}',
@@ -447,6 +459,15 @@ PROFILE_DOCS = st.one_of(
                                                          ("c.json",))),
     st.just(Case(["report", "--counters", "c.json"], {"c.json": None}, ("c.json",))),
     st.just(Case(["report", "--counters", "none.json"], {}, ("none.json",))),
+    # a count left out (issue 33): refused by name in either version, never priced as zero
+    st.tuples(st.sampled_from(_COUNTER_KEYS + ["spikes"]), st.sampled_from([1, 2])).filter(
+        lambda kv: not (kv[0] == "spikes" and kv[1] == 1)).map(
+        lambda kv: Case(["report", "--counters", "c.json"], {"c.json": _counters_without(kv[0], kv[1])},
+                        ("c.json", kv[0], "missing"))),
+    # a zero or subnormal duration: every power would be infinite
+    st.sampled_from([5e-324, 1e-310, 2.2e-308, 0.0, -0.0]).map(
+        lambda d: Case(["report", "--counters", "c.json"], {"c.json": _counters_with(("duration_s",), d)},
+                       ("c.json", "duration_s"))),
     WORD.filter(lambda w: w not in ("digital", "memristive")).map(
         lambda w: Case(["report", "--counters", "c.json", "--profile", w],
                        {"c.json": json.dumps(GOOD_COUNTERS).encode()}, (w,))),
@@ -581,6 +602,9 @@ BAD_STIMULI = st.one_of(
     st.floats(min_value=1.01, max_value=1e300).map(lambda i: f"time_s,n0\n0,{i!r}\n".encode()),
     NOT_UTF8,
 )
+#: stimuli that drive no neuron with a positive current (issue 33: 0 spikes is no result)
+NEGATIVE_STIMULI = st.lists(st.floats(min_value=-1.0, max_value=0.0), min_size=1, max_size=4).map(
+    lambda c: ("time_s,n0\n" + "".join(f"{0.001 * k!r},{v!r}\n" for k, v in enumerate(c))).encode())
 
 
 @fuzz("cosim")
@@ -599,6 +623,14 @@ BAD_STIMULI = st.one_of(
     flag_case("--bias-a", st.one_of(bad_number(), st.floats(1.01, 1e300).map(repr))).map(
         lambda a: Case(["cosim", "--fmu", "t.fmu", "--duration-s", "0.01", "-o", "r.json", *a[0]], FMU, a[1])),
     st.just(Case(["cosim", "--fmu", "t.fmu", "--duration-s", "0.01", "-o", "r.json"], FMU, ("nothing drives",))),
+    NEGATIVE_STIMULI.map(lambda b: Case(["cosim", "--fmu", "t.fmu", "--duration-s", "0.01", "--stimulus", "s.csv",
+                                         "-o", "r.json"], {**FMU, "s.csv": b}, ("s.csv", "positive current"))),
+    st.floats(min_value=-1.0, max_value=-1e-300).map(
+        lambda i: Case(["cosim", "--fmu", "t.fmu", "--duration-s", "0.01", f"--bias-a={i!r}", "-o", "r.json"], FMU,
+                       ("--bias-a", "positive current"))),
+    st.floats(min_value=5e-324, max_value=4.9e-4).map(
+        lambda d: Case(["cosim", "--fmu", "t.fmu", f"--duration-s={d!r}", "--bias-a", "1e-6", "-o", "r.json"], FMU,
+                       ("--duration-s", "shorter"))),
     BAD_STIMULI.map(lambda b: Case(["cosim", "--fmu", "t.fmu", "--duration-s", "0.01", "--stimulus", "s.csv",
                                     "-o", "r.json"], {**FMU, "s.csv": b}, ("s.csv",))),
     bad_file("p.toml", DEVICE_DOCS.filter(lambda d: "reset" not in d[1])).map(

@@ -30,10 +30,12 @@ from slam.cli import main as slam
 TINY_TUM = "".join(f"{0.1 * k!r} {0.25 * (0.1 * k) ** 2!r} 0.0 2.0 0 0 0 1\n" for k in range(21))
 SMALL_SIM = "[simulation.camera]\nwidth_px = 32\nheight_px = 24\n"
 SMALL_RUN = "[pose_cells_xyz]\nshape = [12, 12, 12]\n[pose_cells_yaw]\nshape = [12, 12, 12]\n"
-COUNTERS = {"format": "memslam-counters", "version": 1, "duration_s": 1.0,
-            "networks": {"a": {"n_tiles": 1, "steps": 1000, "n_neurons": 64, "row_activations": 10,
-                               "cell_reads": 640, "synaptic_events": 640, "output_spikes": 12,
-                               "read_conductance_s": 0.5, "neuron_c_f": 9e-7, "neuron_source_j": 1e-9}}}
+COUNTERS = {"format": "memslam-counters", "version": 1, "duration_s": 1.0,   # a whole version-1 file
+            "networks": {"a": {"n_tiles": 1, "tile_rows": 64, "tile_cols": 64, "steps": 1000, "n_neurons": 64,
+                               "row_activations": 10, "cell_reads": 640, "column_integrations": 10,
+                               "synaptic_events": 640, "output_spikes": 12, "polarity_toggles": 0,
+                               "read_conductance_s": 0.5, "neuron_c_f": 9e-7, "neuron_source_j": 1e-9,
+                               "neuron_memristor_j": 0.0, "neuron_reset_j": 0.0}}}
 
 
 @pytest.fixture()
@@ -704,3 +706,49 @@ def test_an_output_or_input_that_is_a_symlink_loop(work, main, prog, argv):
     (work / "loop.png").symlink_to("loop.png")
     (work / "loop.json").symlink_to("loop.json")
     refused(main, argv, prog, "loop", root=work)
+
+
+# ---------------------------------------------------------------------------------------
+# Issue 33: a result that counts or prices nothing that was asked for is an error
+
+def _fmu(work: Path) -> None:
+    import zipfile
+
+    with zipfile.ZipFile(work / "t.fmu", "w") as z:
+        z.writestr("modelDescription.xml", "<fmiModelDescription/>")
+
+
+@pytest.mark.parametrize("stimulus, extra, names", [
+    ("time_s,n0,n1\n0,-1e-6,-2e-6\n0.5,0,-1e-6\n", [], ("s.csv", "positive current")),
+    ("time_s,n0\n0,0\n", [], ("s.csv", "0 A")),
+    ("time_s,n0\n0,1e-6\n", ["--bias-a=-2e-6"], ("s.csv", "--bias-a -2e-06")),
+    (None, ["--bias-a=-1e-6"], ("--bias-a -1e-06", "positive current")),
+])
+def test_a_cosim_that_no_positive_current_drives_is_refused(work, stimulus, extra, names):
+    _fmu(work)
+    if stimulus is not None:
+        (work / "s.csv").write_text(stimulus)
+        extra = ["--stimulus", "s.csv", *extra]
+    hw(work, "cosim", "--fmu", "t.fmu", "--duration-s", "0.01", *extra, "-o", "r.json", names=names)
+
+
+@pytest.mark.parametrize("duration", ["5e-324", "1e-300", "1e-9", "0.0004"])
+def test_a_duration_shorter_than_one_step_is_refused(work, duration):
+    _fmu(work)
+    hw(work, "cosim", "--fmu", "t.fmu", "--duration-s", duration, "--bias-a", "1e-6", "-o", "r.json",
+       names=("--duration-s", "shorter than one communication step"))
+    hw(work, "netlist", "--rows", "2", "--cols", "2", "--duration-s", duration, "-o", "t.cir",
+       names=("--duration-s", "shorter than one read step"))
+
+
+@pytest.mark.parametrize("duration, names", [(5e-324, ("duration_s", "subnormal")), (0.0, ("duration_s",)),
+                                             (1e-310, ("duration_s", "subnormal"))])
+def test_a_counters_duration_that_makes_the_power_infinite(work, duration, names):
+    doc = json.loads(json.dumps(COUNTERS))
+    doc["duration_s"] = duration
+    (work / "short.json").write_text(json.dumps(doc))
+    hw(work, "report", "--counters", "short.json", names=("short.json", *names))
+    doc["duration_s"] = 3e-308   # normal, but a joule over it is beyond any power a double holds
+    doc["networks"]["a"]["neuron_source_j"] = 1e3
+    (work / "short.json").write_text(json.dumps(doc))
+    hw(work, "report", "--counters", "short.json", names=("short.json", "duration_s = 3e-308", "average power"))

@@ -164,8 +164,12 @@ def test_bad_json(capsys, tmp_path):
     f = tmp_path / "bad.json"
     f.write_text("{not json")
     assert_one_line_error(*run(capsys, "report", "--counters", str(f)), "bad.json", "invalid JSON")
+    whole = dict.fromkeys(("n_tiles", "tile_rows", "tile_cols", "n_neurons", "row_activations", "cell_reads",
+                           "column_integrations", "synaptic_events", "output_spikes", "polarity_toggles",
+                           "read_conductance_s", "neuron_c_f", "neuron_source_j", "neuron_memristor_j",
+                           "neuron_reset_j"), 0)
     f.write_text(json.dumps({"format": "memslam-counters", "version": 1, "duration_s": 1,
-                             "networks": {"a": {"steps": "ten"}}}))
+                             "networks": {"a": {**whole, "steps": "ten"}}}))
     assert_one_line_error(*run(capsys, "report", "--counters", str(f)), "steps")
 
 
@@ -224,3 +228,27 @@ def test_slam_run_and_hwsim_report_give_one_spike_count(capsys, tmp_path):
     nets = acc["networks"].values()
     assert sum(n["spikes"] for n in nets) == acc["spikes"] and all(0 < n["spikes_unseen_fraction"] < 1 for n in nets)
     assert metrics["spike_accounting"] == acc     # written by the run itself
+
+
+@pytest.mark.parametrize("version", [1, 2])
+def test_a_counters_file_missing_a_count_is_refused_not_priced_as_zero(capsys, counters_file, tmp_path, version):
+    doc = json.loads(counters_file.read_text())
+    doc["version"] = version
+    for d in doc["networks"].values():
+        if version == 1:
+            del d["spikes"]
+    for key in ("synaptic_events", "output_spikes", "neuron_source_j", "cell_reads"):
+        bad = json.loads(json.dumps(doc))
+        del next(iter(bad["networks"].values()))[key]
+        f = tmp_path / f"no_{key}.json"
+        f.write_text(json.dumps(bad))
+        assert_one_line_error(*run(capsys, *_args(f)), f"no_{key}.json", f"missing counter {key!r}")
+
+
+@pytest.mark.parametrize("duration", [5e-324, 1e-310, 0.0])
+def test_a_zero_or_subnormal_duration_is_refused(capsys, counters_file, tmp_path, duration):
+    doc = json.loads(counters_file.read_text())
+    doc["duration_s"] = duration
+    f = tmp_path / "short.json"
+    f.write_text(json.dumps(doc))
+    assert_one_line_error(*run(capsys, *_args(f, "--format", "json")), "short.json", "duration_s")
