@@ -412,6 +412,8 @@ class Crossbar:
     g_min_s, g_max_s : 1/R_OFF and 1/R_ON (S).
     w_scale : weight that maps to a differential conductance of G_max - G_min.
     tiles : (n_tiles, 2) tile row and column of each instantiated tile.
+    gp_s, gm_s, gdiff_s : per stored cell, G+ and G- as programmed and what the read takes,
+        G+ - G- (through the wires, G+/(1 + w) - G-/(1 + w), when ``wire_ohm_per_cell`` > 0).
     wraparound_gdiff_s : built by :meth:`from_wraparound` as an ideal crossbar: G+ - G- per
         kernel offset, which every row holds; else None.
     """
