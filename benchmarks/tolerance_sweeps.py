@@ -56,6 +56,12 @@ EFFECTS = {
     "levels": Effect("crossbar.levels", (0, 64, 16, 4, 2), "8-64 levels"),
     "read_flux": Effect("crossbar.read_flux_v_s", (0.0, 1e-5, 1e-4, 1e-3, 1e-2, 1.0), "1e-4 (memristive-paper)",
                         "V s"),
+    "wire": Effect("crossbar.wire_ohm_per_cell", (0.0, 1.0, 3.0, 10.0, 30.0, 100.0), "1-10 ohm per cell", "ohm"),
+    "v_th_offset": Effect("neuron_mismatch.v_th_sigma_v", (0.0, 5e-4, 1e-3, 2e-3, 5e-3, 1e-2), "a few mV", "V"),
+    "c_mismatch": Effect("neuron_mismatch.c_sigma", (0.0, 0.01, 0.03, 0.1, 0.3), "0.1-1 %"),
+    "m0_spread": Effect("neuron_mismatch.m0_sigma", (0.0, 0.03, 0.1, 0.3, 1.0), "0.1-0.5 (lognormal)"),
+    "r_on_spread": Effect("neuron_mismatch.r_on_sigma", (0.0, 0.1, 0.3, 1.0), "0.1-0.5 (lognormal)"),
+    "r_off_spread": Effect("neuron_mismatch.r_off_sigma", (0.0, 0.1, 0.3, 1.0), "0.1-0.5 (lognormal)"),
 }
 
 

@@ -1,0 +1,134 @@
+"""The packet's drift at rest against neuron mismatch (not a test; the drift curve of
+docs/devices.md#neuron-mismatch).
+
+    .venv/bin/python benchmarks/mismatch_drift.py [--spreads 0 0.01 0.02 0.05 0.1 0.2] [--seeds 0 1 2]
+        [--seconds 30] [--network xyz|yaw] [--workers 2] [--out benchmarks/results]
+
+A pose-cell network of the Rat-SLAM (its default parameters and the loop's alternating
+reset) holds a packet injected at its centre with no velocity, as in a hover, for
+``--seconds`` of neuron time. Its neurons are drawn with one relative spread s for every
+parameter of :class:`hwsim.NeuronMismatch`: C, M0, R_ON and R_OFF with sigma s, the threshold
+with s x V_th. A continuous attractor of identical cells holds the packet where it was put;
+cells that differ pull it towards the favoured ones (the known weakness of continuous
+attractors), so the decoded pose walks. The drift is the decoded pose's displacement on the
+torus from the end of the first second to the end, in cells per minute (x', y', z' as a
+distance; the yaw network's third axis is its heading). A run whose packet dies has no
+drift (NaN) and is counted as silent.
+
+Writes OUT/mismatch_drift.json (per spread and seed: drift, silent, spikes per step) and
+OUT/mismatch_drift.png (drift against spread, each seed and the median).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+#: decoded once per this many neuron steps (the loop's frames are 8-10 steps; the pose is
+#: averaged over the last decode_steps in any case)
+FRAME_STEPS = 50
+#: the packet settles for this long before the drift is measured (s)
+SETTLE_S = 1.0
+
+
+def mismatch_of(spread: float, seed: int, v_th_v: float):
+    """One relative spread for every parameter of NeuronMismatch (the threshold's in volts)."""
+    from hwsim import NeuronMismatch
+
+    return NeuronMismatch(c_sigma=spread, v_th_sigma_v=spread * v_th_v, m0_sigma=spread, r_on_sigma=spread,
+                          r_off_sigma=spread, seed=seed)
+
+
+def hold(spread: float, seed: int, seconds: float, network: str) -> dict:
+    """One network at rest for ``seconds``: its drift (cells/min), whether it fell silent."""
+    from slam.pose_cell_metrics import torus_offset_cells
+    from slam.pose_cells import PoseCellNetwork
+    from slam.run_config import RatSlamConfig
+
+    cfg = RatSlamConfig()
+    params = cfg.pose_cells_xyz if network == "xyz" else cfg.pose_cells_yaw
+    mis = mismatch_of(spread, seed, cfg.neuron.v_th_v)
+    net = PoseCellNetwork(params, neuron=cfg.neuron, memristor=cfg.memristor, crossbar=cfg.crossbar,
+                          mismatch=None if mis.ideal else mis)
+    shape = np.array(params.shape, dtype=np.float64)
+    net.inject_packet(shape / 2.0, 2.0)
+    n_frames = int(round(seconds / (FRAME_STEPS * cfg.neuron.dt_s)))
+    poses, spikes = [], 0
+    t0 = time.perf_counter()
+    for _ in range(n_frames):
+        net.start_frame()
+        net.run_steps(FRAME_STEPS, (0.0, 0.0), 0.0, 0.0, heading_rad=np.zeros(FRAME_STEPS))
+        act = net.end_frame()
+        spikes += act.spikes
+        poses.append(act.pose_cells)
+    poses = np.array(poses)
+    settle = int(round(SETTLE_S / (FRAME_STEPS * cfg.neuron.dt_s)))
+    silent = bool(np.any(np.isnan(poses[settle:])))
+    drift = math.nan
+    if not silent:
+        steps = np.array([torus_offset_cells(b, a, shape) for a, b in zip(poses[settle:-1], poses[settle + 1:])])
+        moved = steps.sum(axis=0)          # the walk unwrapped frame by frame
+        minutes = (n_frames - settle) * FRAME_STEPS * cfg.neuron.dt_s / 60.0
+        drift = float(np.linalg.norm(moved) / minutes)
+    return {"spread": spread, "seed": seed, "network": network, "seconds": seconds, "silent": silent,
+            "drift_cells_per_min": drift, "spikes_per_step": spikes / (n_frames * FRAME_STEPS),
+            "wall_s": time.perf_counter() - t0}
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    from slam.plots import pyplot, save_figure
+
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    spreads = sorted({r["spread"] for r in rows})
+    med = []
+    for s in spreads:
+        d = [r["drift_cells_per_min"] for r in rows if r["spread"] == s]
+        ax.plot([s] * len(d), d, ".", color="tab:blue", alpha=0.6)
+        fin = [x for x in d if math.isfinite(x)]
+        med.append(float(np.median(fin)) if fin else math.nan)
+    ax.plot(spreads, med, "-o", color="tab:blue", label="median over seeds")
+    ax.set_xlabel("neuron mismatch s (sigma of C, M0, R_ON, R_OFF; V_th: s x V_th)")
+    ax.set_ylabel("packet drift at rest [cells/min]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    save_figure(fig, path, f"drift of the {rows[0]['network']} network's packet at rest, {rows[0]['seconds']:g} s")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--spreads", nargs="+", type=float, default=[0.0, 0.01, 0.02, 0.05, 0.1, 0.2])
+    ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    ap.add_argument("--seconds", type=float, default=30.0)
+    ap.add_argument("--network", choices=("xyz", "yaw"), default="xyz")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
+    args = ap.parse_args()
+    from hwsim.support import atomic_write_text
+
+    jobs = [(s, k, args.seconds, args.network) for s in args.spreads for k in args.seeds]
+    with ProcessPoolExecutor(max_workers=max(args.workers, 1)) as pool:
+        rows = list(pool.map(hold, *zip(*jobs)))
+    for r in rows:
+        print(f"spread {r['spread']:g} seed {r['seed']}: drift {r['drift_cells_per_min']:.3f} cells/min, "
+              f"{r['spikes_per_step']:.1f} spikes/step{' SILENT' if r['silent'] else ''} ({r['wall_s']:.0f} s)")
+    args.out.mkdir(parents=True, exist_ok=True)
+    doc = {"script": "benchmarks/mismatch_drift.py", "command": " ".join(["python", *sys.argv]),
+           "date": time.strftime("%Y-%m-%d"), "rows": rows}
+    atomic_write_text(args.out / "mismatch_drift.json", json.dumps(doc, indent=1) + "\n")
+    plot(rows, args.out / "mismatch_drift.png")
+    print(f"wrote {args.out / 'mismatch_drift.json'}, mismatch_drift.png")
+
+
+if __name__ == "__main__":
+    main()
