@@ -18,6 +18,7 @@ import warnings
 from typing import Callable
 
 from .errors import MemslamError, MemslamWarning, Terminated, UsageError
+from .guard import shown_value
 from .io import terminate_as_interrupt
 from .params import integer_wanted
 
@@ -60,10 +61,10 @@ def integer(minimum: int | None = None, maximum: int | None = None) -> Callable[
     def parse(text: str) -> int:
         try:
             value = int(text.strip(), 10)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be {want}, got {text!r}") from None
+        except ValueError:   # also an integer of more digits than the interpreter reads
+            raise argparse.ArgumentTypeError(f"must be {want}, got {shown_value(text)}") from None
         if (minimum is not None and value < minimum) or (maximum is not None and value > maximum):
-            raise argparse.ArgumentTypeError(f"must be {want}, got {text!r}")
+            raise argparse.ArgumentTypeError(f"must be {want}, got {shown_value(text)}")
         return value
 
     parse.__name__ = "integer"
@@ -88,11 +89,11 @@ def number(*, positive: bool = False, nonneg: bool = False, maximum: float | Non
         try:
             value = float(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"must be {want}, got {text!r}") from None
+            raise argparse.ArgumentTypeError(f"must be {want}, got {shown_value(text)}") from None
         ok = math.isfinite(value) and not (positive and not value > 0) and not (nonneg and value < 0)
         ok = ok and (minimum is None or value >= minimum) and (maximum is None or value <= maximum)
         if not ok:
-            raise argparse.ArgumentTypeError(f"must be {want}, got {text!r}")
+            raise argparse.ArgumentTypeError(f"must be {want}, got {shown_value(text)}")
         return value
 
     parse.__name__ = "number"

@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from .errors import MemslamError, ParameterError
-from .guard import read_text
+from .guard import plain_limit_message, read_text
 from .io import atomic_write_text, dumps_json
 from .params import check_bool, check_number
 
@@ -381,7 +381,7 @@ def load_counters(path: str | os.PathLike) -> RunCounters:
     except RecursionError:
         raise MemslamError(f"{p}: invalid JSON: nested too deeply") from None
     except ValueError as exc:  # NaN or Infinity (not JSON), or an integer of too many digits
-        raise MemslamError(f"{p}: invalid JSON: {' '.join(str(exc).split())[:200]}") from None
+        raise MemslamError(f"{p}: invalid JSON: {plain_limit_message(exc)}") from None
     return counters_from_dict(data, str(p))
 
 

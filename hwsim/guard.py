@@ -3,8 +3,10 @@
 Small pure functions, each raising a one-line :class:`~hwsim.errors.MemslamError` that
 names the input (a path, or a flag and its value):
 
-- input files: :func:`read_text` (a regular file, UTF-8, not too large),
-  :func:`check_input_file`;
+- input files: :func:`read_text` and :func:`read_bytes` (a regular file, checked with
+  ``os.stat`` before it is opened, so a FIFO never blocks; UTF-8; not too large),
+  :func:`check_input_file`; :func:`csv_records` (a CSV's records, its errors naming the
+  line) and :func:`plain_limit_message` (the interpreter's limits worded for a user);
 - output paths: :func:`check_output_file` and :func:`check_output_folder` (the parent
   exists and is writable, a folder is not where a file is expected, an existing output is
   replaced only with ``--force``, and a folder only if memslam wrote it,
@@ -18,8 +20,10 @@ names the input (a path, or a flag and its value):
 from __future__ import annotations
 
 import contextlib
+import csv
 import math
 import os
+import re
 import shutil
 import tempfile
 from pathlib import Path
@@ -27,7 +31,7 @@ from pathlib import Path
 from .errors import MemslamError, ParameterError
 from .io import check_replaceable_folder
 
-__all__ = ["read_text", "check_input_file", "check_output_file", "check_output_folder", "probe_writable",
+__all__ = ["read_text", "read_bytes", "csv_records", "plain_limit_message", "shown_value", "check_input_file", "check_output_file", "check_output_folder", "probe_writable",
            "memory_total_bytes", "check_not_input", "resolved", "check_memory", "check_disk", "check_time", "format_bytes", "format_seconds",
            "MAX_TEXT_BYTES"]
 
@@ -55,16 +59,27 @@ def check_input_file(path: str | os.PathLike, what: str = "file") -> Path:
     return p
 
 
-def read_text(path: str | os.PathLike, what: str = "file", max_bytes: int = MAX_TEXT_BYTES) -> str:
-    """The text of a UTF-8 file; anything else (missing, a folder, binary, huge) is one line."""
+def read_bytes(path: str | os.PathLike, what: str = "file", max_bytes: int = MAX_TEXT_BYTES) -> bytes:
+    """The bytes of a regular file of at most ``max_bytes``; a folder, a FIFO, a device (never
+    opened: checked with ``os.stat`` first), a missing or huge file is one line."""
     p = check_input_file(path, what)
     size = p.stat().st_size
     if size > max_bytes:
         raise MemslamError(f"{p}: {format_bytes(size)}, larger than the {format_bytes(max_bytes)} a {what} may be")
     try:
-        data = p.read_bytes()
+        with open(p, "rb") as fh:
+            data = fh.read(max_bytes + 1)   # a file that grows while it is read is still bounded
     except OSError as exc:
         raise MemslamError(f"{p}: cannot read the {what}: {exc.strerror}") from None
+    if len(data) > max_bytes:
+        raise MemslamError(f"{p}: larger than the {format_bytes(max_bytes)} a {what} may be")
+    return data
+
+
+def read_text(path: str | os.PathLike, what: str = "file", max_bytes: int = MAX_TEXT_BYTES) -> str:
+    """The text of a UTF-8 file; anything else (missing, a folder, binary, huge) is one line."""
+    p = Path(path)
+    data = read_bytes(p, what, max_bytes)
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -73,6 +88,37 @@ def read_text(path: str | os.PathLike, what: str = "file", max_bytes: int = MAX_
     if "\x00" in text:
         raise MemslamError(f"{p}: holds a NUL byte at offset {text.index(chr(0))}: not a text file")
     return text.removeprefix("\ufeff")
+
+
+def shown_value(text: str, most: int = 40) -> str:
+    """``text`` as an error quotes it: whole when short, else its start and its length."""
+    return repr(text) if len(text) <= most else f"{text[:most - 10]!r}... ({len(text)} characters)"
+
+
+def plain_limit_message(exc: BaseException) -> str:
+    """An exception's message with the interpreter's limits said for a user (an integer of
+    5,000 digits, a CSV field over the csv module's limit), without its advice to programmers."""
+    text = " ".join(str(exc).split())
+    m = re.search(r"Exceeds the limit \((\d+) digits\).*?value has (\d+) digits", text)
+    if m:
+        return f"an integer of {m.group(2)} digits (at most {m.group(1)} are read)"
+    m = re.search(r"field larger than field limit \((\d+)\)", text)
+    if m:
+        return f"a field longer than {int(m.group(1)):,} characters (the most a CSV field may hold)"
+    return text[:200]
+
+
+def csv_records(text: str, path: str | os.PathLike) -> list[tuple[int, list[str]]]:
+    """(line number, fields) of each record of a CSV text; a malformed one (a field over the
+    csv module's limit, a NUL) is a one-line error naming ``path`` and the line."""
+    reader = csv.reader(text.splitlines())
+    out = []
+    try:
+        for rec in reader:
+            out.append((reader.line_num, rec))
+    except csv.Error as exc:
+        raise MemslamError(f"{path}:{reader.line_num}: {plain_limit_message(exc)}") from None
+    return out
 
 
 def probe_writable(folder: Path, what: str) -> None:

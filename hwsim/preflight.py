@@ -22,7 +22,7 @@ import numpy as np
 
 from .errors import MemslamError, ParameterError
 from .guard import (check_disk, check_input_file, check_memory, check_not_input, check_output_file,
-                    check_output_folder, check_time, resolved)
+                    check_output_folder, check_time, resolved, shown_value)
 from .params import MemristorParams, NeuronParams, load_device_params
 
 __all__ = ["device_params", "check_spice_twin", "check_validate", "check_figures", "check_report", "check_netlist",
@@ -176,6 +176,9 @@ def check_netlist(args: argparse.Namespace) -> NetlistRequest:
             raise MemslamError("--network builds the weights from the kernel: drop --weights")
         if args.gain is not None:
             raise MemslamError("--network maps the network's worst column to 20 uA: drop --gain")
+        if len(args.network) > 64:   # no grid has numbers of more digits than int() reads
+            raise MemslamError(f"--network {shown_value(args.network)}: expected NXxNYxNZ with positive integers, "
+                               "e.g. 6x6x8")
         grid = parse_grid(args.network)
         rows = args.rows if args.rows is not None else 64
         cols = args.cols if args.cols is not None else 64
@@ -258,9 +261,10 @@ def check_stimulus_file(path: str | Path) -> float:
     +-:data:`MAX_NEURON_CURRENT_A`; its column count is matched to the FMUs when they load.
     Returns its largest current (A)."""
     from .cosim import read_stimulus
-    from .guard import read_text
+    from .guard import csv_records, read_text
 
     text = read_text(path, "stimulus file")
+    csv_records(text, path)   # a field over the csv module's limit is named by its line
     first = next((ln for ln in text.splitlines() if ln.strip()), "")
     n_cols = len(first.split(",")) - 1
     if first.split(",")[0].strip().lower() == "time_s" and n_cols < 1:

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import csv
 import math
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import ParameterError, StimulusError
+from .errors import MemslamError, ParameterError, StimulusError
+from .guard import csv_records, read_text, shown_value
 from .params import check_number
 
 __all__ = ["random_spike_train", "read_spike_csv", "spike_steps", "read_input_text"]
@@ -29,14 +29,12 @@ def random_spike_train(n_rows: int, duration_s: float, dt_s: float, rate_hz: flo
 
 
 def read_input_text(path: str | Path, what: str) -> str:
-    """The UTF-8 text of a stimulus input; a missing or unreadable file is a StimulusError naming ``what``."""
-    p = Path(path)
+    """The UTF-8 text of a stimulus input (a regular file, never a FIFO, of bounded size:
+    :func:`hwsim.guard.read_text`); a missing or unreadable file is a StimulusError naming ``what``."""
     try:
-        return p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise StimulusError(f"{p}: {what} not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise StimulusError(f"{p}: cannot read the {what}: {exc}") from None
+        return read_text(path, what)
+    except MemslamError as exc:
+        raise StimulusError(str(exc)) from None
 
 
 def read_spike_csv(path: str | Path, n_rows: int) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
@@ -44,13 +42,19 @@ def read_spike_csv(path: str | Path, n_rows: int) -> tuple[NDArray[np.float64], 
     p = Path(path)
     text = read_input_text(p, "spike file")
     times, rows = [], []
-    for lineno, rec in enumerate(csv.reader(text.splitlines()), start=1):
+    try:
+        records = csv_records(text, p)
+    except MemslamError as exc:
+        raise StimulusError(str(exc)) from None
+    for lineno, rec in records:
         if not rec or all(not c.strip() for c in rec):
             continue
         if lineno == 1 and rec[0].strip().lower() == "time_s":
             continue
         if len(rec) != 2:
             raise StimulusError(f"{p}:{lineno}: expected two fields time_s,row, got {len(rec)}")
+        if len(rec[1].strip()) > 18:   # more digits than any row index (and than int() reads)
+            raise StimulusError(f"{p}:{lineno}: row {shown_value(rec[1].strip())} is no row index")
         try:
             t, r = float(rec[0]), int(rec[1])
         except ValueError:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hwsim.support import ParameterError
+from hwsim.support import MemslamError, ParameterError, check_input_file
 
 from .dataset import Dataset, GroundTruth
 from .errors import InputError
@@ -87,8 +87,10 @@ def read_bag(path: str | os.PathLike, topics: BagTopics = BagTopics(), camera: s
     wanted = {"image": image_topic, "imu": topics.imu, "ground_truth": topics.ground_truth}
     if topics.gps:
         wanted["gps"] = topics.gps
-    if not p.exists():
-        raise InputError(f"{p}: file not found")
+    try:
+        check_input_file(p, "file")   # a regular file: a FIFO is refused, never opened
+    except MemslamError as exc:
+        raise InputError(str(exc)) from None
     store = get_typestore(Stores.ROS1_NOETIC)
     samples: dict[str, list] = {k: [] for k in wanted}
     try:

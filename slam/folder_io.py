@@ -40,6 +40,7 @@ import numpy as np
 import tomli_w
 from PIL import Image
 
+from hwsim.guard import check_input_file, plain_limit_message, read_bytes
 from hwsim.support import MARKER, MemslamError, MemslamWarning, atomic_dir, check_memory, read_text
 
 from .dataset import Dataset, GroundTruth
@@ -177,10 +178,19 @@ def _read_csv(path: Path, header: list[str], min_rows: int = 0, nan_ok: tuple[st
     return np.array(rows, dtype=float).reshape(len(rows), n_num), texts
 
 
+def _bytes(path: Path, what: str) -> bytes:
+    """The bytes of a dataset's file: a regular file (a FIFO is refused, never opened), of
+    bounded size (:func:`hwsim.guard.read_bytes`)."""
+    try:
+        return read_bytes(path, what)
+    except MemslamError as exc:
+        raise InputError(str(exc)) from None
+
+
 def _read_png(path: Path, shape: tuple[int, int] | None, data: bytes | None = None) -> np.ndarray:
     try:
         if data is None:
-            data = path.read_bytes()
+            data = _bytes(path, "PNG image")
         with Image.open(io.BytesIO(data)) as im:
             if im.width * im.height > 8192 * 8192:
                 raise InputError(f"{path}: image of {im.width}x{im.height} pixels, more than a camera of 8192x8192")
@@ -215,15 +225,9 @@ class _Files:
     def read(self, name: str, where: str) -> bytes:
         """The bytes of ``name`` (checked with :meth:`verify` once they are parsed)."""
         p = self.path(name, where)
-        try:
-            data = p.read_bytes()
-        except FileNotFoundError:
-            raise InputError(f"{p}: file not found (dataset.toml lists it)") from None
-        except IsADirectoryError:
-            raise InputError(f"{p}: is a folder, expected a file") from None
-        except OSError as exc:
-            raise InputError(f"{p}: cannot read: {exc.strerror}") from None
-        return data
+        if not (p.exists() or p.is_symlink()):
+            raise InputError(f"{p}: file not found (dataset.toml lists it)")
+        return _bytes(p, "file")
 
     def verify(self, name: str, data: bytes) -> None:
         if self.checksums is not None and _sha256(data) != self.checksums[name]:
@@ -232,14 +236,18 @@ class _Files:
 
     def lines(self, name: str) -> tuple[Path, list[str]]:
         p = self.path(name, str(self.meta_path))
-        if not p.is_file():
+        if not (p.exists() or p.is_symlink()):
             raise InputError(f"{p}: file not found" + (" (dataset.toml lists it)" if self.checksums else ""))
+        try:
+            check_input_file(p, "file")   # a regular file (os.stat first: a FIFO is refused, never opened)
+        except MemslamError as exc:
+            raise InputError(str(exc)) from None
         return p, read_text_lines(p)
 
     def verify_file(self, name: str) -> None:
         """Verify the checksum of a file read (and parsed) already."""
         if self.checksums is not None:
-            self.verify(name, (self.root / name).read_bytes())
+            self.verify(name, _bytes(self.root / name, "file"))
 
 
 def _read_frame(files: _Files, name: str, where: str, shape: tuple[int, int] | None) -> np.ndarray:
@@ -273,8 +281,8 @@ def _read_meta(root: Path) -> tuple[Path, dict, dict]:
         raise InputError(str(exc)) from None
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{meta_path}: invalid TOML: {exc}") from None
-    except (ValueError, RecursionError) as exc:
-        raise InputError(f"{meta_path}: invalid TOML: {' '.join(str(exc).split())[:200]}") from None
+    except (ValueError, RecursionError) as exc:   # an integer of more digits than the interpreter reads
+        raise InputError(f"{meta_path}: invalid TOML: {plain_limit_message(exc)}") from None
     meta = doc.get("dataset")
     if not isinstance(meta, dict):
         raise InputError(f"{meta_path}: no [dataset] table (not a dataset folder?)")

@@ -19,8 +19,9 @@ import os
 from pathlib import Path
 from typing import Any
 
-from hwsim.support import (check_disk, check_memory, check_not_input, check_output_file, check_output_folder,
-                           check_time, resolved)
+from hwsim.support import (check_disk, check_input_file, check_memory, check_not_input, check_output_file,
+                           check_output_folder, check_time, resolved)
+from hwsim.guard import shown_value
 
 from .errors import InputError
 
@@ -34,6 +35,9 @@ BYTES_PER_WEIGHT = 110
 PNG_BYTES_PER_PIXEL = 0.6      # the 8-bit frames of the procedural world compress to about this
 STREAM_BYTES_PER_SAMPLE = 400  # a sample of a 100 Hz stream: the arrays, its CSV line, temporaries
 RUN_RECORD_BYTES = 4096        # a run's record in runs.jsonl and in memory
+#: the most cells a pose-cell network may have before its budget is estimated (1e12 cells of
+#: 27 weights each are 3 PB of weights: beyond any machine, and within a float's integers)
+MAX_CELLS = 10**12
 #: the most runs one command plans (each is checked before the first starts): 1e5 runs
 #: of 30 s each are 35 days of one core
 MAX_RUNS = 100_000
@@ -52,14 +56,20 @@ def flight_budget(duration_s: float, sim) -> tuple[int, float, float, float]:
     return frames, memory, disk, frames * pixels / RENDER_PIXELS_PER_S
 
 
-def network_budget(config, frames: int = 1) -> tuple[float, float]:
+def network_budget(config, frames: int = 1, source: str | None = None) -> tuple[float, float]:
     """(memory bytes, seconds per frame) of a Rat-SLAM config over ``frames`` frames: the two
     pose-cell networks (their weights, the decoded poses they keep) and the local view's
-    templates (at most one per frame) and sampling grid."""
+    templates (at most one per frame) and sampling grid. ``source``: the config file, named
+    in an error."""
     weights = 0
     memory = 0.0
-    for p in (config.pose_cells_xyz, config.pose_cells_yaw):
-        weights += math.prod(p.shape) * (2 * p.kernel_radius_cells + 1) ** 3
+    for name in ("pose_cells_xyz", "pose_cells_yaw"):
+        p = getattr(config, name)
+        cells = math.prod(p.shape)
+        if cells > MAX_CELLS:   # an integer beyond a float (a TOML value of 400 digits) is said so, not raised
+            raise InputError(f"{source + ' ' if source else ''}[{name}] shape = {shown_value(str(list(p.shape)))}: {shown_value(str(cells), 20)} cells, "
+                             f"more than the {MAX_CELLS:.0e} any machine holds")
+        weights += cells * (2 * p.kernel_radius_cells + 1) ** 3
         memory += 2 * 8 * 3 * float(p.decode_steps)
     lv = config.local_view
     ring = float(lv.ring_count) * float(lv.bearing_count)
@@ -67,9 +77,20 @@ def network_budget(config, frames: int = 1) -> tuple[float, float]:
     return weights * BYTES_PER_WEIGHT + memory, weights * POSE_CELL_S_PER_WEIGHT_FRAME
 
 
+def _check_trajectory_file(trajectory: Any) -> None:
+    """A trajectory given as a path is a regular file (checked with ``os.stat``: a FIFO is
+    refused, never opened); a built-in name (T1, laps, ...) wins over a file of that name."""
+    from .trajectories import TRAJECTORY_NAMES, evaluation_flights
+
+    text = str(trajectory)
+    if os.path.lexists(text) and text.upper() not in TRAJECTORY_NAMES and text.lower() not in evaluation_flights():
+        check_input_file(text, "trajectory file")
+
+
 def _load_flight(trajectory: str, sim):
     from .trajectories import load_trajectory
 
+    _check_trajectory_file(trajectory)
     return load_trajectory(trajectory, sim.flight)
 
 
@@ -79,7 +100,7 @@ def _check_flight(trajectory: str, sim, what: str, args: argparse.Namespace, con
     traj = _load_flight(trajectory, sim)
     frames, memory, disk, seconds = flight_budget(traj.duration_s, sim)
     if config is not None:
-        net_memory, per_frame = network_budget(config, frames)
+        net_memory, per_frame = network_budget(config, frames, getattr(args, "config", None))
         memory += net_memory
         seconds += frames * per_frame
     check_memory(memory, f"{what} ({frames} frames)", args.max_memory_gb)
@@ -157,11 +178,11 @@ def check_run(args: argparse.Namespace):
     if args.router:
         config = with_router(config, args.router)
     if args.dataset:
-        net_memory, per_frame = network_budget(config)
+        net_memory, per_frame = network_budget(config, source=args.config)
         check_memory(net_memory, f"{args.config or 'the default config'}: its pose cells and local view",
                      args.max_memory_gb)
         ds = load_dataset(args.dataset, progress=not args.no_progress, max_memory_gb=args.max_memory_gb)
-        net_memory, per_frame = network_budget(config, len(ds))
+        net_memory, per_frame = network_budget(config, len(ds), args.config)
         check_memory(net_memory + ds.frames.nbytes * (1 + (ds.down_frames is not None)),
                      f"slam run on {args.dataset} ({len(ds)} frames)", args.max_memory_gb)
         check_time(len(ds) * per_frame, f"slam run on {args.dataset} ({len(ds)} frames)", args.max_hours)
@@ -184,6 +205,8 @@ def _run_plan(params_list: list[dict]) -> list[tuple[dict, Any, Any]]:
     from .runs import check_params, ratslam_config, simulation_config
     from .runstore import run_id
 
+    for trajectory in {str(p.get("trajectory")) for p in params_list if isinstance(p, dict)}:
+        _check_trajectory_file(trajectory)
     plist = check_params(params_list)
     configs: dict[str, tuple[Any, Any]] = {}
     out = []
@@ -244,7 +267,7 @@ def _runs_budget(plan: list[tuple[dict, Any, Any]], args: argparse.Namespace, wh
         if key not in durations:
             durations[key] = _load_flight(p["trajectory"], sim).duration_s
         frames, flight_memory, _, flight_s = flight_budget(durations[key] * p["flight_fraction"], sim)
-        net_memory, per_frame = network_budget(cfg, frames)
+        net_memory, per_frame = network_budget(cfg, frames, args.config)
         biggest_memory = max(biggest_memory, flight_memory + net_memory)
         total_s += flight_s + frames * per_frame
         most_frames = max(most_frames, frames)

@@ -90,7 +90,7 @@ def shown_lines(text: str) -> list[str]:
 
 
 def snapshot(root: str | os.PathLike) -> dict[str, tuple]:
-    """Every file (size, mode, SHA-256) and folder (mode) under ``root``, by relative path."""
+    """Every file (size, mode, SHA-256), folder (mode) and FIFO (mode) under ``root``, by relative path."""
     root = Path(root)
     state = {}
     for p in sorted(root.rglob("*")):
@@ -99,6 +99,8 @@ def snapshot(root: str | os.PathLike) -> dict[str, tuple]:
             state[rel] = ("link", os.readlink(p))
         elif p.is_dir():
             state[rel] = ("dir", p.stat().st_mode)
+        elif not p.is_file():   # a FIFO or a device: never opened (it would block)
+            state[rel] = ("special", p.stat().st_mode)
         else:
             st = p.stat()
             state[rel] = ("file", st.st_size, st.st_mode, hashlib.sha256(p.read_bytes()).hexdigest())

@@ -47,7 +47,7 @@ RAN: collections.Counter = collections.Counter()
 #: examples per command (their sum is the suite's size; at least 200 must run)
 EXAMPLES = {"validate": 25, "figures": 20, "report": 30, "profiles": 8, "netlist": 40, "rtl synth": 12,
             "fmu build": 15, "cosim": 30, "simulate": 30, "run": 30, "compare": 15, "stats": 20, "sweep": 20,
-            "outputs": 40}
+            "outputs": 40, "limits": 30}
 
 
 def fuzz(command: str):
@@ -958,6 +958,60 @@ def test_fuzz_outputs_are_never_inputs(case_links):
                 os.symlink(target, root / link)
 
     RAN["outputs"] += 1
+    run_case_as(case.argv[0], case, setup)
+
+
+# ---------------------------------------------------------------------------------------
+# Inputs read with limits (issue 33): a FIFO in place of a file (refused, never opened),
+# integers of more digits than the interpreter reads, CSV fields over the csv module's limit
+
+#: (command line, the input that is made a FIFO: F)
+_FIFO_INPUTS = [
+    (["validate", "--params", "F"], "F"), (["figures", "--params", "F", "--out", "figs"], "F"),
+    (["report", "--counters", "F"], "F"), (["fmu", "build", "--params", "F", "-o", "t.fmu"], "F"),
+    (["netlist", "--rows", "2", "--cols", "2", "--weights", "F", "-o", "t.cir"], "F"),
+    (["netlist", "--network", "3x3x3", "--spikes", "F", "-o", "net"], "F"),
+    (["cosim", "--fmu", "t.fmu", "--duration-s", "0.01", "--stimulus", "F", "-o", "r.json"], "F"),
+    (["simulate", "-t", "F", "--out", "ds"], "F"), (["simulate", "-t", "T1", "-c", "F", "--out", "ds"], "F"),
+    (["run", "-t", "F", "--out", "o"], "F"), (["compare", "-t", "F", "--out", "o"], "F"),
+    (["stats", "-t", "F", "--runs", "2", "--out", "o"], "F"),
+]
+_INTEGER_FLAGS = [(["netlist", "--cols", "2", "-o", "t.cir"], "--rows"), ([*NETLIST, "-o", "t.cir"], "--seed"),
+                  (["netlist", "--network", "6x6x8", "-o", "net"], "--radius-cells"),
+                  (["fmu", "build", "-o", "t.fmu"], "--neurons"), ([*COSIM, "-o", "r.json"], "--tiles"),
+                  (["stats", "-t", "T1", "--out", "o"], "--runs"), ([*STATS, "--out", "o"], "--seed0"),
+                  ([*STATS, "--out", "o"], "--workers"), (["simulate", "-t", "T1", "--out", "ds"], "--seed")]
+_LONG_CSV = [(["netlist", *NETLIST[1:], "--spikes", "s.csv", "-o", "t.cir"], "time_s,row\n0.0,0\n0.1,{}\n"),
+             ([*COSIM[:5], "--stimulus", "s.csv", "-o", "r.json"], "time_s,n0\n0,1e-6\n0.001,{}\n")]
+
+
+def _fifo_case(argv_ext):
+    argv, ext = argv_ext
+    name = f"ff{ext}"
+    return Case([name if a == "F" else a for a in argv], dict(FMU), (name, "not a regular file")), name
+
+
+LIMIT_CASES = st.one_of(
+    st.tuples(st.sampled_from([argv for argv, _ in _FIFO_INPUTS]),
+              st.sampled_from(["", ".toml", ".csv", ".tum", ".json"])).map(_fifo_case),
+    st.tuples(st.sampled_from(_INTEGER_FLAGS), st.integers(4301, 6000)).map(
+        lambda fi: (Case([*fi[0][0], f"{fi[0][1]}={'9' * fi[1]}"], dict(FMU), (fi[0][1], f"{fi[1]} characters")), None)),
+    st.tuples(st.sampled_from(_LONG_CSV), st.integers(131_073, 140_000), st.sampled_from("1x ")).map(
+        lambda cn: (Case(cn[0][0], {**FMU, "s.csv": cn[0][1].format(cn[2] * cn[1]).encode()},
+                         ("s.csv:3", "131,072 characters")), None)),
+)
+
+
+@fuzz("limits")
+@given(LIMIT_CASES)
+def test_fuzz_inputs_are_read_with_limits(case_fifo):
+    case, fifo = case_fifo
+
+    def setup(root):
+        if fifo is not None:
+            os.mkfifo(root / fifo)
+
+    RAN["limits"] += 1
     run_case_as(case.argv[0], case, setup)
 
 

@@ -9,6 +9,7 @@ process and kill it while it writes. The generated cases are in ``test_fuzz_cli.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -752,3 +753,100 @@ def test_a_counters_duration_that_makes_the_power_infinite(work, duration, names
     doc["networks"]["a"]["neuron_source_j"] = 1e3
     (work / "short.json").write_text(json.dumps(doc))
     hw(work, "report", "--counters", "short.json", names=("short.json", "duration_s = 3e-308", "average power"))
+
+
+# ---------------------------------------------------------------------------------------
+# Issue 33: inputs are opened only if they are regular files, read with limits, and their
+# numbers parsed without the interpreter's limits leaking
+
+@contextlib.contextmanager
+def _within(seconds: float):
+    """Fail (instead of hanging the suite) if the block blocks longer than ``seconds``."""
+    def expired(signum, frame):  # noqa: ARG001
+        raise TimeoutError(f"blocked for more than {seconds} s")
+    old = signal.signal(signal.SIGALRM, expired)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+
+
+@pytest.mark.parametrize("main, prog, argv", [
+    (hwsim, "hwsim", ["validate", "--params", "ff.toml"]),
+    (hwsim, "hwsim", ["report", "--counters", "ff.json"]),
+    (hwsim, "hwsim", ["report", "--counters", "c.json", "--profile", "ff.toml"]),
+    (hwsim, "hwsim", ["netlist", "--rows", "2", "--cols", "2", "--weights", "ff.csv", "-o", "t.cir"]),
+    (hwsim, "hwsim", ["netlist", "--rows", "2", "--cols", "2", "--spikes", "ff.csv", "-o", "t.cir"]),
+    (hwsim, "hwsim", ["cosim", "--fmu", "ff.fmu", "--duration-s", "0.01", "--bias-a", "1e-6", "-o", "r.json"]),
+    (slam, "slam", ["simulate", "-t", "ff.tum", "--out", "o"]),
+    (slam, "slam", ["simulate", "-t", "ff", "--plot", "p.png"]),
+    (slam, "slam", ["run", "-t", "T1", "-c", "ff.toml", "--out", "o"]),
+    (slam, "slam", ["compare", "-t", "ff.tum", "--out", "o"]),
+    (slam, "slam", ["stats", "-t", "ff.tum", "--runs", "2", "--out", "o"]),
+    (slam, "slam", ["sweep", "-t", "ff", "-a", "noise_scale", "-v", "1", "--seeds", "1", "--out", "o"]),
+])
+def test_a_fifo_in_place_of_an_input_is_refused_not_waited_on(work, main, prog, argv):
+    name = next(a for a in argv if a.startswith("ff"))
+    os.mkfifo(work / name)
+    with _within(20):
+        refused(main, argv, prog, name, "not a regular file", root=work)
+
+
+@pytest.mark.parametrize("member", ["imu.csv", "front/000003.png", "down/000001.png", "dataset.toml", "frames.csv"])
+def test_a_fifo_inside_a_dataset_is_refused_not_waited_on(tmp_path, dataset, member):
+    d = _copy(dataset, tmp_path)
+    (d / member).unlink()
+    os.mkfifo(d / member)
+    with chdir(tmp_path), no_work(), _within(20):
+        sl(tmp_path, "run", "--dataset", "ds", "--out", "r", names=(member.split("/")[-1], "not a regular file"))
+
+
+DIGITS = "9" * 5000
+
+
+@pytest.mark.parametrize("argv, files, names", [
+    (["netlist", "--rows", DIGITS, "--cols", "2", "-o", "t.cir"], {}, ("--rows", "5000 characters")),
+    (["netlist", "--rows", "2", "--cols", "2", "--seed", DIGITS, "-o", "t.cir"], {}, ("--seed",)),
+    (["netlist", "--rows", "2", "--cols", "2", "--rate-hz", DIGITS, "-o", "t.cir"], {}, ("--rate-hz",)),
+    (["netlist", "--network", f"6x6x{DIGITS}", "-o", "net"], {}, ("--network",)),
+    (["netlist", "--rows", "2", "--cols", "2", "--spikes", "s.csv", "-o", "t.cir"],
+     {"s.csv": f"time_s,row\n0.0,{DIGITS}\n"}, ("s.csv:2", "row")),
+    (["netlist", "--rows", "2", "--cols", "2", "--spikes", "s.csv", "-o", "t.cir"],
+     {"s.csv": "time_s,row\n0.0,0\n0.1," + "1" * 200_000 + "\n"}, ("s.csv:3", "131,072 characters")),
+    (["cosim", "--fmu", "t.fmu", "--duration-s", "0.01", "--stimulus", "s.csv", "-o", "r.json"],
+     {"s.csv": "time_s,n0\n0," + "1" * 200_000 + "\n"}, ("s.csv:2", "131,072 characters")),
+    (["cosim", "--fmu", "t.fmu", "--duration-s", "0.01", "--stimulus", "s.csv", "-o", "r.json"],
+     {"s.csv": f"time_s,n0\n0,{DIGITS}\n"}, ("s.csv:2", "finite")),
+    (["report", "--counters", "d.json"], {"d.json": '{"format": "memslam-counters", "duration_s": ' + DIGITS + "}"},
+     ("d.json", "5000 digits")),
+    (["validate", "--params", "p.toml"], {"p.toml": "[neuron]\nc_f = 1" + "0" * 400 + "\n"}, ("p.toml", "c_f")),
+])
+def test_numbers_beyond_the_interpreter_are_refused_by_name(work, argv, files, names):
+    _fmu(work)
+    for name, text in files.items():
+        (work / name).write_text(text)
+    line = hw(work, *argv, names=names)
+    assert "set_int_max_str_digits" not in line, line
+    assert len(line) < 400 or argv[0] == "validate", line   # [neuron] c_f quotes its value (hwsim.params)
+
+
+@pytest.mark.parametrize("table, names", [
+    ("[pose_cells_xyz]\nshape = [1" + "0" * 400 + ", 24, 24]\n", ("shape", "pose_cells_xyz", "cells")),
+    ("[pose_cells_yaw]\nshape = [36, 36, 1" + "0" * 30 + "]\n", ("shape", "pose_cells_yaw")),
+    ("[pose_cells_xyz]\nexc_current_a = 1" + "0" * 400 + "\n", ("exc_current_a",)),
+    ("[simulation.camera]\nwidth_px = 1" + "0" * 400 + "\n", ("width_px",)),
+])
+def test_a_toml_integer_too_large_for_a_float_is_refused_by_name(work, table, names):
+    (work / "big.toml").write_text(table)
+    sl(work, "run", "-t", "T1", "-c", "big.toml", "--out", "o", names=("big.toml", *names))
+    sl(work, "stats", "-t", "T1", "--runs", "2", "-c", "big.toml", "--out", "o", names=("big.toml", *names))
+
+
+def test_a_dataset_toml_integer_of_5000_digits(tmp_path, dataset):
+    d = _copy(dataset, tmp_path)
+    (d / "dataset.toml").write_text((d / "dataset.toml").read_text().replace("frames = 21", f"frames = {DIGITS}"))
+    with chdir(tmp_path), no_work():
+        line = sl(tmp_path, "run", "--dataset", "ds", "--out", "r", names=("dataset.toml", "5000 digits"))
+    assert "set_int_max_str_digits" not in line
