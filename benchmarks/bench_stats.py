@@ -59,7 +59,7 @@ def main() -> None:
         results = {}
         for workers in (1, 2):
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=logging.ERROR)
+                                   dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
             client = Client(cluster)
             try:
                 cpu0 = sum(client.run(_cpu_s).values())

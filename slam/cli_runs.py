@@ -13,6 +13,11 @@ import math
 __all__ = ["cmd_compare", "cmd_stats", "cmd_sweep"]
 
 
+
+def _or_dash(x: float, width: int) -> str:
+    """``x`` with two decimals in ``width`` characters, or "-" where it is NaN (no closure, no revisit)."""
+    return f"{x:{width}.2f}" if x == x else f"{'-':>{width}s}"
+
 def cmd_compare(args: argparse.Namespace) -> int:
     """``slam compare``: Rat-SLAM and the GPS+IMU EKF on one flight (Table 3, Figs. 12-13)."""
     from .compare import run_compare
@@ -74,7 +79,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         mark = "  nominal" if row["nominal"] else (f"  broken ({row['broken_by']})" if row["broken"] else "")
         e = row.get(f"energy_median_j.{profiles[0]}", float("nan"))
         print(f"  {str(row['value']):>12s} {row['rmse_median_m']:16.3f} {row['loop_closures_mean']:14.2f} "
-              f"{row['closure_precision_median']:9.2f} {row['closure_recall_median']:6.2f} {e:11.3g}{mark}")
+              f"{_or_dash(row['closure_precision_median'], 9)} {_or_dash(row['closure_recall_median'], 6)} "
+              f"{e:11.3g}{mark}")
     nominal = t.attrs.get("nominal_rmse_median_m", float("nan"))
     where = ", ".join(str(b) for b in r.breaks) if r.breaks else "nowhere on this grid"
     print(f"  breaks (median RMSE > {args.break_factor:g} x the nominal {nominal:.3f} m, closure precision "

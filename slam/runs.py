@@ -258,7 +258,9 @@ def _client(workers: int | None, scheduler: str | None, connect_timeout_s: float
             raise InputError(f"cannot reach the Dask scheduler at {scheduler} "
                              f"(within {connect_timeout_s:g} s): {msg[:200]}") from None
     n = workers if workers is not None else (os.cpu_count() or 1)
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+    # the scheduler serves HTTP whatever the dashboard: on a port of the system's choosing, on this
+    # host only, or a second sweep beside a first warns that port 8787 is taken
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0",
                            silence_logs=logging.ERROR)
     try:
         return Client(cluster, set_as_default=False), cluster
