@@ -11,12 +11,15 @@ or a half-written folder. The rules every writer of memslam follows:
   for a whole command, :func:`hwsim.cliargs.run_command`) it raises :class:`~hwsim.errors.Terminated`,
   a ``KeyboardInterrupt``, so the temporary file or folder is removed;
 - created files and folders follow the umask (``tempfile`` alone would make them 0600
-  and 0700).
+  and 0700);
+- a write the file system refuses (a full disk, a quota, a read-only file system) is one
+  line naming the destination, :func:`write_error`, never the temporary's name.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import math
 import os
@@ -30,7 +33,7 @@ from typing import Any, Iterator
 from .errors import MemslamError, Terminated
 
 __all__ = ["MARKER", "atomic_path", "atomic_write_text", "atomic_write_bytes", "atomic_dir", "is_memslam_folder",
-           "terminate_as_interrupt", "dumps_json", "file_mode", "folder_mode", "check_replaceable_folder"]
+           "terminate_as_interrupt", "dumps_json", "write_error", "file_mode", "folder_mode", "check_replaceable_folder"]
 
 #: the file that marks a folder as written by memslam (what ``--force`` may replace)
 MARKER = ".memslam"
@@ -83,6 +86,33 @@ def _parent(dest: Path) -> Path:
     return dest.parent if str(dest.parent) else Path(".")
 
 
+#: the errors of a write the file system refuses: a full disk, a quota, a file too large,
+#: an I/O error, a read-only file system
+WRITE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EIO, errno.EROFS})
+
+
+def write_error(exc: OSError, path: str | os.PathLike, error: type[MemslamError] = MemslamError) -> MemslamError:
+    """A refused write (``exc``, e.g. "No space left on device") as one line naming ``path``
+    (an ``error``: callers pass their layer's)."""
+    return error(f"{path}: cannot write it: {exc.strerror or exc}"
+                 + (" (the disk is full)" if exc.errno == errno.ENOSPC else ""))
+
+
+def _renamed(exc: BaseException, tmp: Path, dest: Path, error: type[MemslamError]) -> BaseException | None:
+    """What a writer's error inside the temporary folder ``tmp`` says of ``dest``: a refused
+    write names the file where it would have been, a memslam error that names a file of
+    ``tmp`` names it under ``dest``; None: raise ``exc`` as it is."""
+    if isinstance(exc, OSError) and exc.errno in WRITE_ERRNOS:
+        where = dest
+        if exc.filename:
+            with contextlib.suppress(ValueError):
+                where = dest / Path(os.fsdecode(exc.filename)).relative_to(tmp)
+        return write_error(exc, where, error)
+    if isinstance(exc, MemslamError) and str(tmp) in str(exc):
+        return type(exc)(str(exc).replace(str(tmp), str(dest)))
+    return None
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; move it onto ``path`` on success.
@@ -110,9 +140,11 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
             os.close(fd)
             yield tmp
             os.replace(tmp, dest)
-        except BaseException:
+        except BaseException as exc:
             with contextlib.suppress(FileNotFoundError):
                 tmp.unlink()
+            if isinstance(exc, OSError) and exc.errno in WRITE_ERRNOS:
+                raise write_error(exc, dest) from None
             raise
 
 
@@ -179,8 +211,11 @@ def atomic_dir(path: str | os.PathLike, overwrite: bool = False, *,
                 shutil.rmtree(old, ignore_errors=True)
             else:
                 os.replace(tmp, dest)
-        except BaseException:
+        except BaseException as exc:
             shutil.rmtree(tmp, ignore_errors=True)
+            said = _renamed(exc, tmp, dest, error)
+            if said is not None:
+                raise said from None
             raise
 
 

@@ -19,7 +19,8 @@ Checks (:mod:`hwsim.params`)
 Output (:mod:`hwsim.io`)
     ``atomic_path``, ``atomic_write_text``, ``atomic_write_bytes``, ``atomic_dir``: a result
     appears whole or not at all; ``MARKER`` and ``is_memslam_folder`` mark the folders
-    memslam may replace with ``--force``; ``dumps_json`` refuses NaN and infinity.
+    memslam may replace with ``--force``; ``dumps_json`` refuses NaN and infinity;
+    ``write_error`` words a refused write (a full disk) naming the file.
 Guards (:mod:`hwsim.guard`)
     ``check_input_file`` and ``read_text`` (regular files, bounded size),
     ``check_output_file``, ``check_output_folder``, ``probe_writable``, ``check_not_input``
@@ -41,7 +42,7 @@ from .guard import (check_disk, check_input_file, check_memory, check_not_input,
                     check_output_folder, check_time, format_bytes, format_seconds, probe_writable, read_text,
                     resolved)
 from .io import (MARKER, atomic_dir, atomic_path, atomic_write_bytes, atomic_write_text, dumps_json,
-                 folder_mode, is_memslam_folder)
+                 folder_mode, is_memslam_folder, write_error)
 from .params import (check_bool, check_field, check_integer, check_number, check_vector3, load_toml_table,
                      params_from_mapping)
 
@@ -54,7 +55,7 @@ __all__ = [
     "params_from_mapping", "load_toml_table",
     # output
     "atomic_path", "atomic_write_text", "atomic_write_bytes", "atomic_dir", "MARKER",
-    "is_memslam_folder", "folder_mode", "dumps_json",
+    "is_memslam_folder", "folder_mode", "dumps_json", "write_error",
     # guards
     "check_input_file", "read_text", "check_output_file", "check_output_folder", "probe_writable",
     "check_not_input", "resolved",

@@ -31,6 +31,8 @@ import os
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Mapping
 
+from hwsim.support import write_error
+
 from .errors import InputError
 
 __all__ = ["RunStore", "run_id", "canonical_json", "FORMAT", "RECORDS_FILE", "PARQUET_FILE"]
@@ -198,13 +200,21 @@ class RunStore:
         line = (json.dumps(rec, sort_keys=True, separators=(",", ":"), allow_nan=False) + "\n").encode("utf-8")
         self._ensure_newline_at_end()
         created = not self.path.exists()
-        fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)   # the umask applies
+        try:
+            fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)   # the umask applies
+        except OSError as exc:
+            raise write_error(exc, self.path) from None
+        size = os.fstat(fd).st_size
         try:
             view = memoryview(line)
             while view:                   # a regular file takes it in one write; loop for safety
                 n = os.write(fd, view)
                 view = view[n:]
             os.fsync(fd)
+        except OSError as exc:            # a full disk: no torn line is left, the file is named
+            with contextlib.suppress(OSError):
+                os.ftruncate(fd, size)
+            raise write_error(exc, self.path) from None
         finally:
             os.close(fd)
         if created:                       # the new file's directory entry is durable too

@@ -850,3 +850,65 @@ def test_a_dataset_toml_integer_of_5000_digits(tmp_path, dataset):
     with chdir(tmp_path), no_work():
         line = sl(tmp_path, "run", "--dataset", "ds", "--out", "r", names=("dataset.toml", "5000 digits"))
     assert "set_int_max_str_digits" not in line
+
+
+# ---------------------------------------------------------------------------------------
+# Issue 33: a full disk is named by the file it could not write; nothing partial is left
+
+def _full_disk(monkeypatch, method: str, *, with_name: bool = False):
+    """Make ``Path.<method>`` fail as a full disk does (the error of a write names no file)."""
+    import errno
+
+    def full(self, *args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device", *([str(self)] if with_name else []))
+    monkeypatch.setattr(Path, method, full)
+
+
+def test_a_full_disk_names_the_deck_and_leaves_nothing(tmp_path, monkeypatch):
+    _full_disk(monkeypatch, "write_bytes")
+    with chdir(tmp_path):
+        line = assert_refused(call(hwsim, ["netlist", "--rows", "2", "--cols", "2", "-o", "t.cir"]), "hwsim",
+                              "t.cir", "No space left on device")
+    assert "tmp" not in line and list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("with_name", [False, True])
+def test_a_full_disk_names_the_network_folder_not_its_temporary(tmp_path, monkeypatch, with_name):
+    _full_disk(monkeypatch, "write_bytes", with_name=with_name)
+    with chdir(tmp_path):
+        line = assert_refused(call(hwsim, ["netlist", "--network", "3x3x3", "--rows", "9", "--cols", "9",
+                                           "--duration-s", "0.002", "-o", "net"]), "hwsim", "net", "No space left")
+    assert ".tmp" not in line and list(tmp_path.iterdir()) == []
+
+
+def test_a_full_disk_names_the_dataset_file(tmp_path, monkeypatch):
+    (tmp_path / "tiny.tum").write_text(TINY_TUM)
+    (tmp_path / "c.toml").write_text(SMALL_SIM)
+    before = snapshot(tmp_path)
+    _full_disk(monkeypatch, "write_bytes", with_name=True)
+    with chdir(tmp_path):
+        line = assert_refused(call(slam, ["simulate", "-t", "tiny.tum", "-c", "c.toml", "--out", "ds",
+                                          "--no-progress"]), "slam", "ds/", "No space left on device")
+    assert ".tmp" not in line and snapshot(tmp_path) == before
+
+
+def test_a_full_disk_while_recording_a_run_leaves_no_torn_line(tmp_path, monkeypatch):
+    import errno
+
+    from hwsim.support import MemslamError
+    from slam.runstore import RECORDS_FILE, RunStore
+
+    store = RunStore(tmp_path / "res")
+    store.append({"seed": 0}, {"metrics": {"rmse_m": 0.1}})
+    before = (tmp_path / "res" / RECORDS_FILE).read_bytes()
+    real = os.write
+
+    def half(fd, data):
+        real(fd, bytes(data[:7]))
+        raise OSError(errno.ENOSPC, "No space left on device")
+    monkeypatch.setattr(os, "write", half)
+    with pytest.raises(MemslamError, match=r"runs\.jsonl: cannot write it: No space left on device"):
+        store.append({"seed": 1}, {"metrics": {"rmse_m": 0.2}})
+    monkeypatch.undo()
+    assert (tmp_path / "res" / RECORDS_FILE).read_bytes() == before
+    assert len(RunStore(tmp_path / "res")) == 1
