@@ -338,39 +338,60 @@ def _runs_by_config(records: list[dict]) -> dict[str, list[dict]]:
     return out
 
 
+def _design_row(d: Design, s: float | None, u: float, why: str, recs: list[dict], w1: float) -> dict[str, Any]:
+    row: dict[str, Any] = {"v_read_v": d.v_read_v, "t_pulse_s": d.t_pulse_s, "range_scale": d.range_scale,
+                           "a": d.a, "c_f": d.a * NeuronParams().c_f, "wire_ohm_per_cell": d.wire_ohm_per_cell,
+                           "used_fraction": u, "read_flux_v_s": d.v_read_v * d.t_pulse_s,
+                           "feasible": not why, "why_not": why, "runs": len(recs),
+                           "flown_config": {} if s is None else flown_config(s, u, d.wire_ohm_per_cell, w1)}
+    if why or not recs:
+        return row
+    rm = [r["metrics"].get("rmse_m") for r in recs]
+    silent = sum(x is None for x in rm)
+    priced = [price(counters_from_dict(r["counters"]), d, s, w1) for r in recs if r["counters"]]
+    row["silent_runs"] = silent
+    row["rmse_m"] = _median([x for x in rm if x is not None]) if silent * 2 < len(rm) else math.inf
+    if priced:
+        e = {k: _median([p[k] for p in priced]) for k in priced[0]}
+        e["dynamic_j"] = e["total_j"] - e["static"]
+        row["energy_j"] = e
+    return row
+
+
 def evaluate(records: list[dict], wire_ohm: float, w1: float) -> dict[str, Any]:
-    """Every design of the grid priced on its runs; the front and the cheapest design."""
+    """Every design of the grid priced on its runs: the feasible ones (``designs``), the
+    infeasible counted by reason, the Pareto fronts (total and dynamic energy against the
+    median RMSE) and the cheapest design within 1.1 x the nominal RMSE (with the wires, and
+    of the ideal-wire designs)."""
     runs = _runs_by_config(records)
     nominal = runs.get(json.dumps({}), [])
     nom_rmse = _median([r["metrics"]["rmse_m"] for r in nominal if r["metrics"].get("rmse_m") is not None])
-    designs = []
+    designs, infeasible, silent = [], {}, []
     for d, s, u in _design_grid(wire_ohm, w1):
         why = T_PULSE_FLOOR_REASON if d.t_pulse_s < T_PULSE_MIN_S * (1 - 1e-12) else feasibility(d, w1)
-        key = json.dumps({} if s is None else flown_config(s, u, wire_ohm, w1), sort_keys=True)
-        recs = runs.get(key, [])
-        row: dict[str, Any] = {"v_read_v": d.v_read_v, "t_pulse_s": d.t_pulse_s, "range_scale": d.range_scale,
-                               "a": d.a, "c_f": d.a * NeuronParams().c_f, "wire_ohm_per_cell": d.wire_ohm_per_cell,
-                               "used_fraction": u, "read_flux_v_s": d.v_read_v * d.t_pulse_s,
-                               "feasible": not why, "why_not": why, "runs": len(recs)}
-        if not why and recs:
-            rm = [r["metrics"].get("rmse_m") for r in recs]
-            silent = sum(x is None for x in rm)
-            priced = [price(counters_from_dict(r["counters"]), d, s, w1) for r in recs if r["counters"]]
-            row.update(rmse_m=_median([x for x in rm if x is not None]) if silent * 2 < len(rm) else math.inf,
-                       silent_runs=silent,
-                       energy_j={k: _median([p[k] for p in priced]) for k in priced[0]} if priced else None)
-        designs.append(row)
-    ok = [i for i, r in enumerate(designs) if r["feasible"] and r.get("energy_j")]
-    e = [designs[i]["energy_j"]["total_j"] for i in ok]
-    q = [designs[i]["rmse_m"] for i in ok]
-    front = [ok[i] for i in pareto_front(e, q)]
-    best = cheapest_within(e, q, nom_rmse)
-    ideal = [i for i in ok if designs[i]["wire_ohm_per_cell"] == 0]
-    best_ideal = cheapest_within([designs[i]["energy_j"]["total_j"] for i in ideal],
-                                 [designs[i]["rmse_m"] for i in ideal], nom_rmse)
-    return {"nominal_rmse_m": nom_rmse, "designs": designs, "front": front,
-            "cheapest": ok[best] if best is not None else None,
-            "cheapest_ideal_wires": ideal[best_ideal] if best_ideal is not None else None}
+        recs = runs.get(json.dumps({} if s is None else flown_config(s, u, wire_ohm, w1), sort_keys=True), [])
+        row = _design_row(d, s, u, why, recs, w1)
+        if why:
+            kind = why.split(":")[0] if "floor" in why or "range" not in why else "outside the synapse range"
+            kind = "t_pulse longer than dt" if "longer than the step" in why else kind
+            kind = "pose-cell current under the 1 nA floor" if "1 nA floor" in why else kind
+            infeasible[kind] = infeasible.get(kind, 0) + 1
+        elif row.get("energy_j"):
+            designs.append(row)
+        elif recs:
+            silent.append(row)
+    e = [r["energy_j"]["total_j"] for r in designs]
+    e_dyn = [r["energy_j"]["dynamic_j"] for r in designs]
+    q = [r["rmse_m"] for r in designs]
+    ideal = [i for i, r in enumerate(designs) if r["wire_ohm_per_cell"] == 0]
+    best_ideal = cheapest_within([e[i] for i in ideal], [q[i] for i in ideal], nom_rmse)
+    wired = [i for i, r in enumerate(designs) if r["wire_ohm_per_cell"] > 0]
+    best_wired = cheapest_within([e[i] for i in wired], [q[i] for i in wired], nom_rmse)
+    return {"nominal_rmse_m": nom_rmse, "designs": designs, "infeasible_by_reason": infeasible,
+            "silent_designs": silent, "front": pareto_front(e, q), "front_dynamic": pareto_front(e_dyn, q),
+            "cheapest": cheapest_within(e, q, nom_rmse),
+            "cheapest_ideal_wires": ideal[best_ideal] if best_ideal is not None else None,
+            "cheapest_with_wires": wired[best_wired] if best_wired is not None else None}
 
 
 #: the shortest read pulse: 10 ns, the column conveyor's settling (memristive-scaled's 11 ns pulse)
@@ -386,6 +407,23 @@ def reference_energies(records: list[dict]) -> dict[str, dict[str, float]]:
         reps = [energy_report(counters_from_dict(r["counters"]), load_profile(name)) for r in nominal]
         out[name] = {"total_j": _median([x.total_energy_j for x in reps]),
                      **{k: _median([x.components_j[k] for x in reps]) for k in reps[0].components_j}}
+        out[name]["dynamic_j"] = out[name]["total_j"] - out[name]["static"]
+    return out
+
+
+def comparison(result: Mapping[str, Any], refs: Mapping[str, Mapping[str, float]]) -> dict[str, Any]:
+    """The cheapest designs against the digital profiles on the same flight: total and dynamic
+    energy ratios (the digital profiles price no static power: their dynamic is their total)."""
+    out = {}
+    for tag in ("cheapest", "cheapest_ideal_wires", "cheapest_with_wires"):
+        if result[tag] is None:
+            continue
+        e = result["designs"][result[tag]]["energy_j"]
+        out[tag] = {name: {"digital_total_j": refs[name]["total_j"],
+                           "design_total_j": e["total_j"], "design_dynamic_j": e["dynamic_j"],
+                           "total_ratio_digital_over_design": refs[name]["total_j"] / e["total_j"],
+                           "dynamic_ratio_digital_over_design": refs[name]["dynamic_j"] / e["dynamic_j"]}
+                    for name in ("digital-loihi", "digital-loihi-sanafe")}
     return out
 
 
@@ -409,36 +447,64 @@ def write_profile(path: Path, profile: Profile) -> None:
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
+def write_design_files(folder: Path, result: Mapping[str, Any], records: list[dict], w1: float) -> None:
+    """Per cheapest design and per point of the front: its profile (TOML) and its counters
+    (seed 0's run with the design's read conductance sum), so that ``hwsim report --counters
+    C --profile P.toml`` prices it again."""
+    from hwsim.energy import save_counters
+
+    ds = result["designs"]
+    named = [(tag, result[tag]) for tag in ("cheapest", "cheapest_ideal_wires", "cheapest_with_wires")
+             if result[tag] is not None] + [(f"front_{k:02d}", i) for k, i in enumerate(result["front"])]
+    for tag, i in named:
+        r = ds[i]
+        d = Design(r["v_read_v"], r["t_pulse_s"], r["range_scale"], r["a"], r["wire_ohm_per_cell"])
+        write_profile(folder / "profiles" / f"{tag}.toml", design_profile(d, tag))
+        rec = next((x for x in sorted(records, key=lambda x: x["params"]["seed"])
+                    if x["params"]["config"] == r["flown_config"] and x["counters"]), None)
+        if rec is not None:
+            flown = r["range_scale"] if r["flown_config"] else None
+            (folder / "counters").mkdir(parents=True, exist_ok=True)
+            save_counters(folder / "counters" / f"{tag}.json",
+                          design_counters(counters_from_dict(rec["counters"]), d, flown, w1))
+
+
 def plot(path: Path, result: dict[str, Any], refs: dict[str, dict[str, float]]) -> None:
+    """Two panels, median RMSE against the total and the dynamic (total - static) energy per
+    flight: every feasible design, the Pareto front, the cheapest design, the shipped profiles."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    ds = result["designs"]
-    fig, ax = plt.subplots(figsize=(7.5, 5))
-    for wire, colour, label in ((0.0, "tab:blue", "ideal wires"), (None, "tab:red", "wires")):
-        pts = [r for r in ds if r["feasible"] and r.get("energy_j") and math.isfinite(r["rmse_m"])
-               and ((r["wire_ohm_per_cell"] == 0) == (wire == 0.0))]
-        ax.scatter([r["energy_j"]["total_j"] for r in pts], [r["rmse_m"] for r in pts], s=8, alpha=0.35,
-                   color=colour, label=f"designs, {label}" if wire == 0.0 else
-                   f"designs, wires {max((r['wire_ohm_per_cell'] for r in pts), default=0):g} ohm/cell")
-    fr = [ds[i] for i in result["front"]]
-    ax.plot([r["energy_j"]["total_j"] for r in fr], [r["rmse_m"] for r in fr], "k.-", label="Pareto front")
-    if result["cheapest"] is not None:
-        c = ds[result["cheapest"]]
-        ax.plot(c["energy_j"]["total_j"], c["rmse_m"], "k*", ms=14, label="cheapest within 1.1 x nominal")
-    nom = result["nominal_rmse_m"]
-    for name, marker in (("memristive-paper", "s"), ("memristive-scaled", "D"), ("digital-loihi", "^"),
-                         ("digital-loihi-sanafe", "v")):
-        ax.plot(refs[name]["total_j"], nom, marker, color="tab:green", ms=8, label=f"{name} (nominal run)")
-    ax.axhline(ACCURACY_FACTOR * nom, color="grey", ls=":", lw=1)
-    ax.set_xscale("log")
-    ax.set_xlabel("energy per flight (J)")
-    ax.set_ylabel("median RMSE (m)")
-    ax.set_title("memslam energy-accuracy frontier (box_laps, pose cells on memristive tiles)", fontsize=9)
-    ax.legend(fontsize=7, loc="upper right")
+    ds, nom = result["designs"], result["nominal_rmse_m"]
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5), sharey=True)
+    for ax, key, front in ((axes[0], "total_j", result["front"]), (axes[1], "dynamic_j", result["front_dynamic"])):
+        for wired, colour in ((False, "tab:blue"), (True, "tab:red")):
+            pts = [r for r in ds if (r["wire_ohm_per_cell"] > 0) == wired and math.isfinite(r["rmse_m"])]
+            if not pts:
+                continue
+            label = (f"wires {pts[0]['wire_ohm_per_cell']:g} ohm/cell" if wired and pts else "ideal wires")
+            ax.scatter([r["energy_j"][key] for r in pts], [r["rmse_m"] for r in pts], s=9, alpha=0.35, color=colour,
+                       label=f"feasible designs, {label}")
+        fr = [ds[i] for i in front]
+        ax.plot([r["energy_j"][key] for r in fr], [r["rmse_m"] for r in fr], "k.-", label="Pareto front")
+        for tag, marker in (("cheapest", "*"), ("cheapest_with_wires", "P")):
+            if result[tag] is not None:
+                c = ds[result[tag]]
+                ax.plot(c["energy_j"][key], c["rmse_m"], marker, color="k", ms=13,
+                        label=f"{tag.replace('_', ' ')} within {ACCURACY_FACTOR:g} x nominal")
+        for name, marker in (("memristive-paper", "s"), ("memristive-scaled", "D"), ("digital-loihi", "^"),
+                             ("digital-loihi-sanafe", "v")):
+            x = refs[name][key] if key in refs[name] else refs[name]["total_j"] - refs[name]["static"]
+            ax.plot(x, nom, marker, color="tab:green", ms=8, mfc="none", label=f"{name} (nominal run)")
+        ax.axhline(ACCURACY_FACTOR * nom, color="grey", ls=":", lw=1)
+        ax.set_xscale("log")
+        ax.set_xlabel("energy per flight (J)" + (", without static leakage" if key == "dynamic_j" else ""))
+    axes[0].set_ylabel("median RMSE (m)")
+    axes[0].legend(fontsize=7, loc="upper right")
+    fig.suptitle("memslam energy-accuracy frontier: box_laps, Rat-SLAM pose cells on memristive tiles", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
@@ -482,15 +548,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     result = evaluate(records, args.wire_ohm, w1)
     refs = reference_energies(records)
     ds = result["designs"]
-    for tag in ("cheapest", "cheapest_ideal_wires"):
-        if result[tag] is not None:
-            r = ds[result[tag]]
-            d = Design(r["v_read_v"], r["t_pulse_s"], r["range_scale"], r["a"], r["wire_ohm_per_cell"])
-            write_profile(out / "energy_frontier" / "profiles" / f"{tag}.toml", design_profile(d, tag))
-    for k, i in enumerate(result["front"]):
-        r = ds[i]
-        d = Design(r["v_read_v"], r["t_pulse_s"], r["range_scale"], r["a"], r["wire_ohm_per_cell"])
-        write_profile(out / "energy_frontier" / "profiles" / f"front_{k:02d}.toml", design_profile(d, f"front_{k:02d}"))
+    write_design_files(out / "energy_frontier", result, records, w1)
     plot(out / "energy_frontier.png", result, refs)
     walls = [r["metrics"].get("wall_time_s") for r in records if r["metrics"].get("wall_time_s")]
     doc = {"command": "python benchmarks/energy_frontier.py " + " ".join(sys.argv[1:] if argv is None else argv),
@@ -502,7 +560,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                                "rmse_m": r["metrics"].get("rmse_m"), "loop_closures": r["metrics"].get("loop_closures"),
                                "network_silent": r["metrics"].get("network_silent"),
                                "wall_time_s": r["metrics"].get("wall_time_s")} for r in records],
-           "references_nominal_run_j": refs, **result}
+           "references_nominal_run_j": refs,
+           "comparison": comparison(result, refs), **result}
     (out / "energy_frontier.json").write_text(json.dumps(_json_safe(doc), indent=1) + "\n", encoding="utf-8")
     print(summary(doc), file=sys.stderr)
     return 0
@@ -513,7 +572,7 @@ def summary(doc: Mapping[str, Any]) -> str:
     ds, refs = doc["designs"], doc["references_nominal_run_j"]
     lines = [f"nominal median RMSE {doc['nominal_rmse_m']:.4f} m; front of {len(doc['front'])} designs"]
     lines += [f"  {k}: {v['total_j']:.4g} J" for k, v in refs.items()]
-    for tag in ("cheapest", "cheapest_ideal_wires"):
+    for tag in ("cheapest", "cheapest_ideal_wires", "cheapest_with_wires"):
         if doc[tag] is not None:
             r = ds[doc[tag]]
             lines.append(f"{tag}: {r['energy_j']['total_j']:.4g} J, RMSE {r['rmse_m']:.4f} m: V_read {r['v_read_v']:g} V, "
