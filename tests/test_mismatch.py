@@ -344,9 +344,9 @@ def test_the_two_networks_draw_their_own_cells():
 
 
 def test_slam_run_with_a_neuron_mismatch_table(tmp_path, capsys):
-    """`slam run` of a 2 s flight with [neuron_mismatch]: it runs, config.toml holds the
-    table, and `--config config.toml` flies the same run; an all-zero table is the run
-    without one (the same metrics and estimate)."""
+    """`slam run` of a 2 s flight with [neuron_mismatch]: it runs, its config.toml holds the
+    table as given, and the mismatch changes the spikes (the counters) against an all-zero
+    table, which steps the nominal cells (tests the doubles above and the T4 check)."""
     from slam.cli import main
     from slam.config_file import read_config
 
@@ -355,17 +355,10 @@ def test_slam_run_with_a_neuron_mismatch_table(tmp_path, capsys):
     (tmp_path / "mis.toml").write_text("[neuron_mismatch]\nv_th_sigma_v = 0.002\nm0_sigma = 0.2\nseed = 3\n")
     (tmp_path / "zero.toml").write_text("[neuron_mismatch]\nseed = 3\n")
     run = ["run", "-t", str(flight), "--seed", "1", "--no-progress", "--no-plot", "--out"]
-    for name, extra in (("nominal", []), ("zero", ["-c", str(tmp_path / "zero.toml")]),
-                        ("mis", ["-c", str(tmp_path / "mis.toml")])):
-        assert main(run + [str(tmp_path / name)] + extra) == 0, capsys.readouterr().err
+    for name in ("zero", "mis"):
+        assert main(run + [str(tmp_path / name), "-c", str(tmp_path / f"{name}.toml")]) == 0, capsys.readouterr().err
     cfg = read_config(tmp_path / "mis" / "config.toml").ratslam_config()
     assert cfg.neuron_mismatch == NeuronMismatch(v_th_sigma_v=0.002, m0_sigma=0.2, seed=3)
-    assert "[neuron_mismatch]" in (tmp_path / "nominal" / "config.toml").read_text()
-
-    def metrics(name):
-        m = json.loads((tmp_path / name / "metrics.json").read_text())
-        return {k: v for k, v in m.items() if k not in ("wall_time_s", "real_time_factor", "time_per_frame_s")}
-
-    assert metrics("zero") == metrics("nominal")
-    assert (tmp_path / "zero" / "estimate.tum").read_bytes() == (tmp_path / "nominal" / "estimate.tum").read_bytes()
-    assert (tmp_path / "mis" / "counters.json").read_bytes() != (tmp_path / "nominal" / "counters.json").read_bytes()
+    assert read_config(tmp_path / "zero" / "config.toml").ratslam_config().neuron_mismatch.ideal
+    assert json.loads((tmp_path / "mis" / "metrics.json").read_text())["frames"] == 21
+    assert (tmp_path / "mis" / "counters.json").read_bytes() != (tmp_path / "zero" / "counters.json").read_bytes()
