@@ -107,3 +107,24 @@ def test_pareto_front_of_a_synthetic_set():
     assert ef.pareto_front([1.0, 1.0], [0.5, 0.5]) == [0]      # a tie is kept once
     assert ef.cheapest_within(energy, rmse, nominal_rmse=0.3, factor=1.1) == 2
     assert ef.cheapest_within(energy, rmse, nominal_rmse=0.01, factor=1.1) is None
+
+
+def test_a_design_is_priced_by_the_derived_scaling_of_each_term(family):
+    n1, _ = family[1.0]
+    run = RunCounters(0.2, {"n": network_counters(n1.crossbar, n1.pop)})
+    w1 = ef.w_max_a(1.0)
+    d = ef.Design(v_read_v=0.05, t_pulse_s=1e-4, range_scale=10.0, a=0.25)
+    assert ef.feasibility(d, w1) == ""
+    got = ef.price(run, d, None, w1)
+    base = ef.price(run, ef.Design(), None, w1)
+    n = run.networks["n"]
+    xb = n1.crossbar
+    _, weight_a = ef.read_sums(n.read_conductance_s, n.cell_reads, xb.g_min_s, xb.gain_s_per_weight)
+    g_min_syn = 1.0 / (10.0 * 20e3)
+    reads = 0.05**2 * 1e-4 * 2 * g_min_syn * n.cell_reads + 0.05 * 1e-3 * 0.25 * weight_a   # V^2 t 2 G_min N + V dt a sum|W|
+    assert got["synaptic_reads"] == pytest.approx(reads, rel=1e-12)
+    assert got["neurons"] == pytest.approx(0.25 * base["neurons"], rel=1e-12)            # C ratio: x a
+    assert got["sensing"] == pytest.approx(0.1 * base["sensing"], rel=1e-12)            # x t_pulse
+    assert got["drivers"] == pytest.approx(0.25 * base["drivers"], rel=1e-12)            # C_wl V^2: x (V / 0.1)^2
+    for k in ("routing", "h_bridges", "static"):                                         # no knob moves these
+        assert got[k] == base[k]
