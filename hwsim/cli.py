@@ -25,6 +25,10 @@ from pathlib import Path
 from .cliargs import Parser, add_budget_options, integer, number, run_command
 from .errors import MemslamError
 
+#: the default --max-hours of the commands whose work grows with a flag (netlist's
+#: --network and --duration-s, cosim's --duration-s): a request estimated longer is refused
+MAX_HOURS_DEFAULT = 2.0
+
 
 def cmd_validate(args: argparse.Namespace) -> int:
     from . import spice
@@ -210,7 +214,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--radius-cells", type=integer(minimum=0), default=1, help="with --network: kernel radius")
     p.add_argument("-o", "--output", type=Path, required=True, help="deck file (with --network: a folder)")
     _force(p, "deck (or network folder that memslam wrote)")
-    add_budget_options(p, time=False)
+    add_budget_options(p, max_hours=MAX_HOURS_DEFAULT)
     p.set_defaults(func=cmd_netlist)
 
     p = sub.add_parser("rtl", help="the Verilog of the digital periphery (rtl_models/)")
@@ -252,7 +256,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--spikes", type=Path, metavar="FILE.csv", help="also write every spike as time_s,tile,neuron,count")
     p.add_argument("-o", "--output", type=Path, required=True, help="results, .json or .csv")
     _force(p, "results or spike file")
-    add_budget_options(p)
+    add_budget_options(p, max_hours=MAX_HOURS_DEFAULT)
     p.set_defaults(func=cmd_cosim)
     return parser
 

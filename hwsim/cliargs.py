@@ -100,13 +100,15 @@ def number(*, positive: bool = False, nonneg: bool = False, maximum: float | Non
     return parse
 
 
-def add_budget_options(p: argparse.ArgumentParser, time: bool = True) -> None:
-    """``--max-memory-gb`` (default: the machine's memory) and ``--max-hours`` (default: none)."""
+def add_budget_options(p: argparse.ArgumentParser, time: bool = True, max_hours: float | None = None) -> None:
+    """``--max-memory-gb`` (default: the machine's memory) and ``--max-hours`` (default
+    ``max_hours``: none, or the limit of a command whose work grows with a flag)."""
     p.add_argument("--max-memory-gb", type=number(positive=True), metavar="GB",
                    help="refuse a request estimated to need more memory (default: the machine's)")
     if time:
-        p.add_argument("--max-hours", type=number(positive=True), metavar="H",
-                       help="refuse a request estimated to take longer (default: no limit)")
+        p.add_argument("--max-hours", type=number(positive=True), metavar="H", default=max_hours,
+                       help="refuse a request estimated to take longer (default: "
+                            f"{'no limit' if max_hours is None else f'{max_hours:g} h'})")
 
 
 def _show_warning(prog: str):

@@ -41,6 +41,11 @@ MAX_SPICE_STEPS = 2e6
 # while the wrap-around matrix is built (row, column, value and two temporaries)
 _DECK_BYTES_PER_DEVICE = 120
 _BYTES_PER_WEIGHT = 64
+# a network's decks per kernel weight with 64 x 64 tiles (12x12x12: 173 MB, 12x12x24: 385 MB:
+# each occupied tile's deck holds all its devices), and the rate decks are written at (about
+# 14 MB/s of deck text on a 2-core machine, both measured with hwsim netlist)
+_NETWORK_DECK_BYTES_PER_WEIGHT = 4100
+DECK_BYTES_PER_S = 1.4e7
 
 
 def device_params(path: str | Path | None) -> tuple[NeuronParams, MemristorParams]:
@@ -191,9 +196,10 @@ def check_netlist(args: argparse.Namespace) -> NetlistRequest:
         nnz = n * (2 * args.radius_cells + 1) ** 3
         what = f"hwsim netlist --network {args.network}"
         check_memory(nnz * _BYTES_PER_WEIGHT + n_steps * n * 9, what, args.max_memory_gb)
-        deck_bytes = 2 * nnz * _DECK_BYTES_PER_DEVICE
+        deck_bytes = nnz * _NETWORK_DECK_BYTES_PER_WEIGHT * (rows * cols / 4096)
         out_dir = check_output_folder(args.output, force=args.force, what="network folder")
         check_disk(deck_bytes, out_dir.parent if str(out_dir.parent) else ".", what)
+        check_time(deck_bytes / DECK_BYTES_PER_S, f"{what} ({nnz:.3g} weights)", args.max_hours)
         return NetlistRequest(grid, rows, cols)
     if args.rows is None or args.cols is None:
         raise MemslamError("--rows and --cols are required (or --network GRID)")
@@ -212,6 +218,7 @@ def check_netlist(args: argparse.Namespace) -> NetlistRequest:
     check_memory(cells * (8 * 8 + 3 * _DECK_BYTES_PER_DEVICE) + n_steps * args.rows * 9, what, args.max_memory_gb)
     out = check_output_file(args.output, force=args.force, what="deck")
     check_disk(2 * cells * _DECK_BYTES_PER_DEVICE, out.parent if str(out.parent) else ".", what)
+    check_time(2 * cells * _DECK_BYTES_PER_DEVICE / DECK_BYTES_PER_S, what, args.max_hours)
     return NetlistRequest(None, args.rows, args.cols)
 
 
@@ -315,10 +322,10 @@ def check_cosim(args: argparse.Namespace) -> tuple[NeuronParams, MemristorParams
     # per step and tile: spikes and 4 energies (8 bytes each) and the JSON text of the step;
     # the FMUs' neuron count is not known before they are loaded: 4096 cells at most per tile
     what = f"hwsim cosim ({steps:.3g} steps x {tiles} tile(s))"
+    check_time(steps * tiles * 15e-6, what, args.max_hours)   # ~15 us of ctypes calls per FMU step
     check_memory(steps * tiles * 80 + (tiles * 4096) ** 2 * 24 * bool(args.crossbar), what, args.max_memory_gb)
     check_disk(steps * (24 + 8 * tiles) * (2 if out.suffix.lower() == ".json" else tiles),
                out.parent if str(out.parent) else ".", what)
-    check_time(steps * tiles * 15e-6, what, args.max_hours)   # ~15 us of ctypes calls per FMU step
     return neuron, memristor
 
 

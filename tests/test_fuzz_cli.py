@@ -554,6 +554,9 @@ BAD_WEIGHTS = st.one_of(
                  ("--weights",))),
     bad_output_file("t.cir").map(lambda o: Case([*NETLIST, "-o", o[0]], o[1], o[2])),
     bad_output_folder("net").map(lambda o: Case(["netlist", "--network", "3x3x3", "-o", o[0], *o[2]], o[1], o[3])),
+    # a deck estimated to take longer than --max-hours (12x12x12: about 13 s of deck text)
+    st.floats(1e-9, 1e-4).map(lambda h: Case(["netlist", "--network", "12x12x12", "-o", "net", f"--max-hours={h!r}"],
+                                             {}, ("--max-hours",))),
     unknown_flag(_NETLIST_FLAGS).map(lambda a: Case([*NETLIST, "-o", "t.cir", *a[0]], {}, a[1])),
 ))
 def test_fuzz_netlist(case):
@@ -639,6 +642,9 @@ NEGATIVE_STIMULI = st.lists(st.floats(min_value=-1.0, max_value=0.0), min_size=1
     bad_output_file("s.csv", (".csv",)).map(lambda o: Case([*COSIM, "-o", "r.json", "--spikes", o[0]],
                                                            {**FMU, **o[1]}, o[2])),
     st.just(Case([*COSIM, "-o", "r.csv", "--spikes", "r.csv"], FMU, ("same file",))),
+    st.tuples(st.floats(10.0, 1e4), st.floats(1e-9, 1e-5)).map(   # 1e4 steps and more: over 0.15 s
+        lambda dh: Case(["cosim", "--fmu", "t.fmu", f"--duration-s={round(dh[0])}", "--bias-a", "1e-6", "-o",
+                         "r.json", f"--max-hours={dh[1]!r}"], FMU, ("--max-hours",))),
     st.just(Case(["cosim", "--fmu", "t.fmu", "--fmu", "t.fmu", "--tiles", "2", "--duration-s", "0.01",
                   "--bias-a", "1e-6", "-o", "r.json"], FMU, ("--tiles",))),
 ))

@@ -912,3 +912,32 @@ def test_a_full_disk_while_recording_a_run_leaves_no_torn_line(tmp_path, monkeyp
     monkeypatch.undo()
     assert (tmp_path / "res" / RECORDS_FILE).read_bytes() == before
     assert len(RunStore(tmp_path / "res")) == 1
+
+
+# ---------------------------------------------------------------------------------------
+# Issue 33: work that grows with a flag is estimated before it starts and refused against
+# --max-hours (with a default)
+
+@pytest.mark.parametrize("argv, names", [
+    (["netlist", "--network", "24x24x36", "-o", "net", "--max-hours", "0.01"], ("--max-hours 0.01", "24x24x36", "min")),
+    (["netlist", "--network", "12x12x12", "--rows", "128", "--cols", "128", "-o", "net", "--max-hours", "0.001"],
+     ("--max-hours 0.001",)),
+    (["netlist", "--rows", "5000", "--cols", "5000", "-o", "t.cir", "--max-hours", "0.001"], ("--max-hours", "5000")),
+    (["cosim", "--fmu", "t.fmu", "--duration-s", "1e6", "--bias-a", "1e-6", "-o", "r.json"], ("--max-hours 2", "h")),
+    (["cosim", "--fmu", "t.fmu", "--duration-s", "1e4", "--bias-a", "1e-6", "-o", "r.json", "--max-hours", "0.01"],
+     ("--max-hours 0.01", "1e+07 steps")),
+    (["cosim", "--fmu", "t.fmu", "--tiles", "1024", "--duration-s", "100", "--bias-a", "1e-6", "-o", "r.json",
+      "--max-hours", "0.1"], ("--max-hours 0.1", "1024 tile")),
+])
+def test_long_hwsim_work_is_refused_with_its_estimate(work, argv, names):
+    _fmu(work)
+    hw(work, *argv, names=names)
+
+
+def test_the_long_hwsim_commands_have_a_default_max_hours():
+    from hwsim.cli import MAX_HOURS_DEFAULT, build_parser
+
+    parser = build_parser()
+    for argv in (["netlist", "--rows", "2", "--cols", "2", "-o", "t.cir"],
+                 ["cosim", "--fmu", "t.fmu", "--duration-s", "1", "-o", "r.json"]):
+        assert parser.parse_args(argv).max_hours == MAX_HOURS_DEFAULT
