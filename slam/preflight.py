@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -94,11 +95,55 @@ def _load_flight(trajectory: str, sim):
     return load_trajectory(trajectory, sim.flight)
 
 
-def _check_flight(trajectory: str, sim, what: str, args: argparse.Namespace, config=None,
-                  out: Path | None = None) -> Any:
-    """The trajectory loaded, and the flight's (and the run's) budget checked."""
-    traj = _load_flight(trajectory, sim)
-    frames, memory, disk, seconds = flight_budget(traj.duration_s, sim)
+#: a trajectory file this large is sized from its two ends before it is read whole
+_SPAN_FROM_BYTES = 2**20
+_END_BYTES = 4096
+#: the share of the span from the file's ends that the early budget prices: it refuses only
+#: what the exact budget (after the whole file is read) refuses too
+_SPAN_SHARE = 0.9
+
+
+def _stamp_s(lines) -> float | None:
+    """The time (s) of the first data line among ``lines`` (bytes): float seconds, or the
+    integer nanoseconds of EuRoC (from 1e12); None where the unit is not plain."""
+    for raw in lines:
+        line = raw.decode("utf-8", "replace").strip()
+        if not line or line.startswith("#"):
+            continue
+        token = re.split(r"[,\s]+", line)[0]
+        if re.fullmatch(r"[+-]?\d+", token):   # integers: s or ns by the file's steps: only ns from 1e12 is sure
+            return int(token) / 1e9 if len(token) >= 13 else None
+        try:
+            value = float(token)
+        except ValueError:
+            continue   # a header line
+        return value if math.isfinite(value) else None
+    return None
+
+
+def span_from_ends(trajectory: Any) -> float | None:
+    """The time (s) from a large trajectory file's first data line to its last, read from its
+    two ends only: a flight of hours (10^6 lines) is refused by its budget before it is parsed.
+    None for a built-in flight, a small file, or stamps whose unit is not plain."""
+    text = str(trajectory)
+    if not os.path.isfile(text):
+        return None
+    with open(text, "rb") as fh:
+        size = fh.seek(0, os.SEEK_END)
+        if size < _SPAN_FROM_BYTES:
+            return None
+        fh.seek(0)
+        head = fh.read(_END_BYTES).splitlines()[:-1]   # the last piece may be cut
+        fh.seek(size - _END_BYTES)
+        tail = fh.read(_END_BYTES).splitlines()[1:]     # the first piece may be cut
+    first, last = _stamp_s(head), _stamp_s(reversed(tail))
+    return last - first if first is not None and last is not None and last > first else None
+
+
+def _flight_budget(duration_s: float, sim, what: str, args: argparse.Namespace, config=None,
+                   out: Path | None = None) -> None:
+    """The memory, disk and time of a flight of ``duration_s`` (and of the run on it) checked."""
+    frames, memory, disk, seconds = flight_budget(duration_s, sim)
     if config is not None:
         net_memory, per_frame = network_budget(config, frames, getattr(args, "config", None))
         memory += net_memory
@@ -107,6 +152,18 @@ def _check_flight(trajectory: str, sim, what: str, args: argparse.Namespace, con
     if out is not None:
         check_disk(disk, out.parent if str(out.parent) else ".", what)
     check_time(seconds, f"{what} ({frames} frames)", args.max_hours)
+
+
+def _check_flight(trajectory: str, sim, what: str, args: argparse.Namespace, config=None,
+                  out: Path | None = None) -> Any:
+    """The trajectory loaded, and the flight's (and the run's) budget checked: first from the
+    span of a large file's ends (:func:`span_from_ends`), then from the flight read."""
+    _check_trajectory_file(trajectory)
+    span = span_from_ends(trajectory)
+    if span is not None:
+        _flight_budget(span * _SPAN_SHARE, sim, what, args, config)
+    traj = _load_flight(trajectory, sim)
+    _flight_budget(traj.duration_s, sim, what, args, config, out)
     return traj
 
 
@@ -200,14 +257,30 @@ def _config_tables(path) -> dict | None:
     return read_config(path).tables() if path else None
 
 
-def _run_plan(params_list: list[dict]) -> list[tuple[dict, Any, Any]]:
-    """Every run checked as ``slam.runs.check_params`` does, with its Rat-SLAM and flight configs."""
-    from .runs import check_params, ratslam_config, simulation_config
-    from .runstore import run_id
+def _run_plan(params_list: list[dict], early=None) -> list[tuple[dict, Any, Any]]:
+    """Every run checked as ``slam.runs.check_params`` does, with its Rat-SLAM and flight configs.
 
+    ``early(plan, durations)``: the budget of the plan, called with the spans of the large
+    trajectory files (:func:`span_from_ends`) before ``check_params`` reads them whole.
+    """
+    from .runs import check_params, normalise_params
+
+    spans = {}
     for trajectory in {str(p.get("trajectory")) for p in params_list if isinstance(p, dict)}:
         _check_trajectory_file(trajectory)
-    plist = check_params(params_list)
+        spans[trajectory] = span_from_ends(trajectory)
+    if early is not None and any(s is not None for s in spans.values()):
+        plan = _with_configs([normalise_params(p) for p in params_list])
+        early(plan, {(p["trajectory"], sim.flight): spans[str(p["trajectory"])] * _SPAN_SHARE
+                     for p, _, sim in plan if spans.get(str(p["trajectory"])) is not None})
+    return _with_configs(check_params(params_list))
+
+
+def _with_configs(plist: list[dict]) -> list[tuple[dict, Any, Any]]:
+    """Each run with its Rat-SLAM and flight configs (built once per distinct config)."""
+    from .runs import ratslam_config, simulation_config
+    from .runstore import run_id
+
     configs: dict[str, tuple[Any, Any]] = {}
     out = []
     for p in plist:
@@ -231,7 +304,13 @@ def check_compare(args: argparse.Namespace) -> dict | None:
     cfg_tables, sim_tables = split_config(tables)
     params = normalise_params({"trajectory": args.trajectory, "seed": args.seed, "config": cfg_tables,
                                "simulation": sim_tables})
-    [(_, cfg, sim)] = _run_plan([params])
+    what = f"slam compare {args.trajectory}"
+
+    def early(plan, durations):
+        [(p, cfg, sim)] = plan
+        if (p["trajectory"], sim.flight) in durations:
+            _flight_budget(durations[p["trajectory"], sim.flight], sim, what, args, cfg)
+    [(_, cfg, sim)] = _run_plan([params], early)
     _check_flight(args.trajectory, sim, f"slam compare {args.trajectory}", args, cfg, out=out)
     return tables
 
@@ -257,9 +336,11 @@ def check_results_folder(path: str | os.PathLike) -> Path:
     return p
 
 
-def _runs_budget(plan: list[tuple[dict, Any, Any]], args: argparse.Namespace, what: str) -> None:
-    """Memory of the workers and of the plan, disk of the records, time of the runs."""
-    durations: dict[tuple[str, Any], float] = {}
+def _runs_budget(plan: list[tuple[dict, Any, Any]], args: argparse.Namespace, what: str,
+                 durations: dict[tuple[str, Any], float] | None = None) -> None:
+    """Memory of the workers and of the plan, disk of the records, time of the runs
+    (``durations``: the flights' durations known already, by trajectory and flight)."""
+    durations = {} if durations is None else dict(durations)
     biggest_memory = total_s = 0.0
     most_frames = 0
     for p, cfg, sim in plan:
@@ -291,10 +372,12 @@ def check_stats(args: argparse.Namespace) -> dict | None:
     cfg_tables, sim_tables = split_config(tables)
     if args.runs > MAX_RUNS:
         raise InputError(f"--runs {args.runs}: more than {MAX_RUNS} runs in one command")
-    plan = _run_plan(stats_params(args.trajectory, args.runs, args.seed0, cfg_tables, sim_tables))
+    what = f"slam stats -t {args.trajectory} --runs {args.runs}"
+    plan = _run_plan(stats_params(args.trajectory, args.runs, args.seed0, cfg_tables, sim_tables),
+                     lambda early, durations: _runs_budget(early, args, what, durations))
     check_not_input(args.out, _inputs(args), what="results folder")
     check_results_folder(args.out)
-    _runs_budget(plan, args, f"slam stats -t {args.trajectory} --runs {args.runs}")
+    _runs_budget(plan, args, what)
     return tables
 
 
@@ -333,10 +416,11 @@ def check_sweep(args: argparse.Namespace) -> dict | None:
     if len(values) * args.seeds > MAX_RUNS:
         raise InputError(f"--values x --seeds: {len(values)} x {args.seeds} runs, more than {MAX_RUNS} in one command")
     all_runs, _, _ = sweep_params(axis, values, args.seeds, args.trajectory, args.seed0, tables)
-    plan = _run_plan(all_runs)
+    what = f"slam sweep -t {args.trajectory} --axis {args.axis}"
+    plan = _run_plan(all_runs, lambda early, durations: _runs_budget(early, args, what, durations))
     check_not_input(args.out, _inputs(args) + [("--profile", name) for name in args.profile or []],
                     what="results folder")
     check_results_folder(args.out)
-    _runs_budget(plan, args, f"slam sweep -t {args.trajectory} --axis {args.axis}")
+    _runs_budget(plan, args, what)
     return tables
 

@@ -941,3 +941,46 @@ def test_the_long_hwsim_commands_have_a_default_max_hours():
     for argv in (["netlist", "--rows", "2", "--cols", "2", "-o", "t.cir"],
                  ["cosim", "--fmu", "t.fmu", "--duration-s", "1", "-o", "r.json"]):
         assert parser.parse_args(argv).max_hours == MAX_HOURS_DEFAULT
+
+
+def _long_flight(path: Path, *, euroc: bool = False) -> Path:
+    """A 2.4-hour flight of two poses, padded past 1 MiB with comments: sized from its ends."""
+    pad = "# padding\n" * 110_000
+    if euroc:
+        path.write_text("#timestamp,p_x,p_y,p_z,q_w,q_x,q_y,q_z\n1403636579758555392,0,0,2,1,0,0,0\n" + pad
+                        + f"{1403636579758555392 + 8640 * 10**9},1,0,2,1,0,0,0\n")
+    else:
+        path.write_text("0.0 0 0 2 0 0 0 1\n" + pad + "8640.0 1 0 2 0 0 0 1\n")
+    return path
+
+
+@pytest.mark.parametrize("name", ["long.tum", "long.csv"])
+@pytest.mark.parametrize("argv", [
+    ["run", "-t", "FLIGHT", "--out", "o"], ["simulate", "-t", "FLIGHT", "--out", "o"],
+    ["compare", "-t", "FLIGHT", "--out", "o"], ["stats", "-t", "FLIGHT", "--runs", "2", "--out", "o"],
+    ["sweep", "-t", "FLIGHT", "-a", "noise_scale", "-v", "1", "--seeds", "1", "--out", "o"],
+])
+def test_a_flight_of_hours_is_refused_by_its_budget_before_it_is_read(work, monkeypatch, argv, name):
+    import slam.trajectories as trajectories
+
+    _long_flight(work / name, euroc=name.endswith(".csv"))
+
+    def parsed(*args, **kwargs):
+        raise AssertionError("the whole trajectory file was parsed before its budget was checked")
+    monkeypatch.setattr(trajectories, "read_tum", parsed)
+    monkeypatch.setattr(trajectories, "read_euroc_groundtruth", parsed)
+    line = sl(work, *[name if a == "FLIGHT" else a for a in argv], "--max-hours", "0.01", names=(name,))
+    assert "--max-hours 0.01" in line or "of memory" in line, line   # the memory is checked first
+
+
+def test_the_span_of_a_trajectory_file_is_read_from_its_ends_only_when_sure(tmp_path):
+    from slam.preflight import span_from_ends
+
+    assert span_from_ends(_long_flight(tmp_path / "f.tum")) == 8640.0
+    assert span_from_ends(_long_flight(tmp_path / "f.csv", euroc=True)) == pytest.approx(8640.0)
+    small = tmp_path / "small.tum"
+    small.write_text(TINY_TUM)
+    assert span_from_ends(small) is None and span_from_ends("T1") is None
+    ints = tmp_path / "ints.tum"   # integer stamps below 1e12: seconds or nanoseconds by their steps
+    ints.write_text("0 0 0 2 0 0 0 1\n" + "# x\n" * 300_000 + "100000 1 0 2 0 0 0 1\n")
+    assert span_from_ends(ints) is None
