@@ -18,7 +18,7 @@ import warnings
 from typing import Callable
 
 from .errors import MemslamError, MemslamWarning, Terminated, UsageError
-from .guard import shown_value
+from .guard import plain_limits, shown_value
 from .io import terminate_as_interrupt
 from .params import integer_wanted
 
@@ -135,8 +135,8 @@ def run_command(parser: argparse.ArgumentParser, argv: list[str] | None = None) 
             return int(args.func(args) or 0)
         except SystemExit as exc:  # --help
             return exc.code if isinstance(exc.code, int) else 0
-        except MemslamError as exc:
-            message = " ".join(str(exc).split()) or type(exc).__name__
+        except MemslamError as exc:   # the interpreter's limits said for a user, wherever they were met
+            message = plain_limits(" ".join(str(exc).split())) or type(exc).__name__
             print(f"{parser.prog}: error: {message}", file=sys.stderr)
             return 2
         except OSError as exc:  # the environment: a full disk, a file that vanished, a permission

@@ -31,7 +31,7 @@ from pathlib import Path
 from .errors import MemslamError, ParameterError
 from .io import check_replaceable_folder
 
-__all__ = ["read_text", "read_bytes", "csv_records", "plain_limit_message", "shown_value", "check_input_file", "check_output_file", "check_output_folder", "probe_writable",
+__all__ = ["read_text", "read_bytes", "csv_records", "plain_limit_message", "plain_limits", "shown_value", "check_input_file", "check_output_file", "check_output_folder", "probe_writable",
            "memory_total_bytes", "check_not_input", "resolved", "check_memory", "check_disk", "check_time", "format_bytes", "format_seconds",
            "MAX_TEXT_BYTES"]
 
@@ -95,17 +95,26 @@ def shown_value(text: str, most: int = 40) -> str:
     return repr(text) if len(text) <= most else f"{text[:most - 10]!r}... ({len(text)} characters)"
 
 
+_INTERPRETER_LIMITS = (
+    (re.compile(r"Exceeds the limit \((\d+) digits\) for integer string conversion(?:: value has (\d+) digits)?"
+                r"(?:; use sys\.set_int_max_str_digits\(\) to increase the limit)?"),
+     lambda m: f"an integer of {m.group(2) or 'more'} digits (at most {m.group(1)} are read)"),
+    (re.compile(r"field larger than field limit \((\d+)\)"),
+     lambda m: f"a field longer than {int(m.group(1)):,} characters (the most a CSV field may hold)"),
+)
+
+
+def plain_limits(text: str) -> str:
+    """``text`` with the interpreter's limits said for a user (an integer of 5,000 digits, a
+    CSV field over the csv module's limit), without its advice to programmers."""
+    for pattern, said in _INTERPRETER_LIMITS:
+        text = pattern.sub(said, text)
+    return text
+
+
 def plain_limit_message(exc: BaseException) -> str:
-    """An exception's message with the interpreter's limits said for a user (an integer of
-    5,000 digits, a CSV field over the csv module's limit), without its advice to programmers."""
-    text = " ".join(str(exc).split())
-    m = re.search(r"Exceeds the limit \((\d+) digits\).*?value has (\d+) digits", text)
-    if m:
-        return f"an integer of {m.group(2)} digits (at most {m.group(1)} are read)"
-    m = re.search(r"field larger than field limit \((\d+)\)", text)
-    if m:
-        return f"a field longer than {int(m.group(1)):,} characters (the most a CSV field may hold)"
-    return text[:200]
+    """An exception's message, one line of at most 200 characters, its limits :func:`plain_limits`."""
+    return plain_limits(" ".join(str(exc).split()))[:200]
 
 
 def csv_records(text: str, path: str | os.PathLike) -> list[tuple[int, list[str]]]:

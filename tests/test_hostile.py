@@ -984,3 +984,16 @@ def test_the_span_of_a_trajectory_file_is_read_from_its_ends_only_when_sure(tmp_
     ints = tmp_path / "ints.tum"   # integer stamps below 1e12: seconds or nanoseconds by their steps
     ints.write_text("0 0 0 2 0 0 0 1\n" + "# x\n" * 300_000 + "100000 1 0 2 0 0 0 1\n")
     assert span_from_ends(ints) is None
+
+
+@pytest.mark.parametrize("main, prog, argv, table", [
+    (hwsim, "hwsim", ["validate", "--params", "d.toml"], "[neuron]\nc_f = {}\n"),
+    (hwsim, "hwsim", ["fmu", "build", "--params", "d.toml", "-o", "t.fmu"], "[memristor]\nd_m = {}\n"),
+    (hwsim, "hwsim", ["report", "--counters", "c.json", "--profile", "d.toml"], 'name = "d"\nstatic_tile_w = {}\n'),
+    (slam, "slam", ["run", "-t", "T1", "-c", "d.toml", "--out", "o"], "[imu]\nrate_hz = {}\n"),
+    (slam, "slam", ["simulate", "-t", "T1", "-c", "d.toml", "--out", "o"], "[simulation.camera]\nwidth_px = {}\n"),
+])
+def test_a_toml_integer_of_5000_digits_is_said_for_a_user(work, main, prog, argv, table):
+    (work / "d.toml").write_text(table.format(DIGITS))
+    line = refused(main, argv, prog, "d.toml", "5000 digits", root=work)
+    assert "set_int_max_str_digits" not in line, line
