@@ -361,8 +361,8 @@ def _design_row(d: Design, s: float | None, u: float, why: str, recs: list[dict]
 def evaluate(records: list[dict], wire_ohm: float, w1: float) -> dict[str, Any]:
     """Every design of the grid priced on its runs: the feasible ones (``designs``), the
     infeasible counted by reason, the Pareto fronts (total and dynamic energy against the
-    median RMSE) and the cheapest design within 1.1 x the nominal RMSE (with the wires, and
-    of the ideal-wire designs)."""
+    median RMSE) and the cheapest design within 1.1 x the nominal RMSE: ``cheapest`` with the
+    wires (when flown), ``cheapest_ideal_wires`` the bound of ideal wires."""
     runs = _runs_by_config(records)
     nominal = runs.get(json.dumps({}), [])
     nom_rmse = _median([r["metrics"]["rmse_m"] for r in nominal if r["metrics"].get("rmse_m") is not None])
@@ -389,7 +389,9 @@ def evaluate(records: list[dict], wire_ohm: float, w1: float) -> dict[str, Any]:
     best_wired = cheapest_within([e[i] for i in wired], [q[i] for i in wired], nom_rmse)
     return {"nominal_rmse_m": nom_rmse, "designs": designs, "infeasible_by_reason": infeasible,
             "silent_designs": silent, "front": pareto_front(e, q), "front_dynamic": pareto_front(e_dyn, q),
-            "cheapest": cheapest_within(e, q, nom_rmse),
+            # the design named: with the wires of a real crossbar when they were flown
+            "cheapest": (wired[best_wired] if best_wired is not None else
+                         None if wired else ideal[best_ideal] if best_ideal is not None else None),
             "cheapest_ideal_wires": ideal[best_ideal] if best_ideal is not None else None,
             "cheapest_with_wires": wired[best_wired] if best_wired is not None else None}
 
@@ -488,7 +490,7 @@ def plot(path: Path, result: dict[str, Any], refs: dict[str, dict[str, float]]) 
                        label=f"feasible designs, {label}")
         fr = [ds[i] for i in front]
         ax.plot([r["energy_j"][key] for r in fr], [r["rmse_m"] for r in fr], "k.-", label="Pareto front")
-        for tag, marker in (("cheapest", "*"), ("cheapest_with_wires", "P")):
+        for tag, marker in (("cheapest", "*"), ("cheapest_ideal_wires", "P")):
             if result[tag] is not None:
                 c = ds[result[tag]]
                 ax.plot(c["energy_j"][key], c["rmse_m"], marker, color="k", ms=13,
@@ -498,6 +500,11 @@ def plot(path: Path, result: dict[str, Any], refs: dict[str, dict[str, float]]) 
             x = refs[name][key] if key in refs[name] else refs[name]["total_j"] - refs[name]["static"]
             ax.plot(x, nom, marker, color="tab:green", ms=8, mfc="none", label=f"{name} (nominal run)")
         ax.axhline(ACCURACY_FACTOR * nom, color="grey", ls=":", lw=1)
+        lost = sorted({(r["range_scale"], round(r["used_fraction"], 4)) for r in result["silent_designs"]})
+        if lost:
+            ax.text(0.02, 0.97, "silent at launch (no RMSE): " + ", ".join(f"s = {s:g}, u = {u:g}" for s, u in lost)
+                    + f", wires {result['silent_designs'][0]['wire_ohm_per_cell']:g} ohm/cell", transform=ax.transAxes,
+                    fontsize=7, va="top", color="tab:red")
         ax.set_xscale("log")
         ax.set_xlabel("energy per flight (J)" + (", without static leakage" if key == "dynamic_j" else ""))
     axes[0].set_ylabel("median RMSE (m)")
