@@ -15,7 +15,9 @@ medians, the first breaking value above the nominal and what broke) and OUT/tole
 (the table the report shows). ``--table-only`` rebuilds the two from the stores.
 
 The flights: ``eight`` and ``box_laps`` (benchmarks/make_tolerance_flights.py: flights of
-memslam's own that nothing was tuned on) and ``lawnmower`` (slam/flights).
+memslam's own that nothing was tuned on) and ``lawnmower`` (slam/flights); ``T1`` (not
+closure-dependent) is there for effects that silence the networks at launch, which no
+flight survives.
 """
 
 from __future__ import annotations
@@ -37,7 +39,9 @@ from hwsim.support import atomic_write_text  # noqa: E402
 #: a value breaks where the median RMSE exceeds this times the nominal's (issue's criterion)
 BREAK_FACTOR = 1.5
 FLIGHT_FILES = {"eight": "benchmarks/tolerance_flights/eight.tum",
-                "box_laps": "benchmarks/tolerance_flights/box_laps.tum", "lawnmower": "lawnmower"}
+                "box_laps": "benchmarks/tolerance_flights/box_laps.tum", "lawnmower": "lawnmower",
+                # a short flight for the effects that silence the network at launch, whatever it flies
+                "T1": "T1"}
 
 
 class Effect(NamedTuple):
@@ -150,11 +154,20 @@ def table(entries: list[dict]) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--effects", nargs="+", default=list(EFFECTS), choices=list(EFFECTS))
-    ap.add_argument("--flights", nargs="+", default=list(FLIGHT_FILES), choices=list(FLIGHT_FILES))
+    ap.add_argument("--flights", nargs="+", default=["eight", "box_laps", "lawnmower"], choices=list(FLIGHT_FILES))
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", type=Path, default=Path("reports/tolerance"))
+    ap.add_argument("--values", metavar="V1,V2,...",
+                    help="the grid of the one effect given (a coarser one than EFFECTS'; nominal first)")
     args = ap.parse_args()
+    if args.values is not None:
+        if len(args.effects) != 1:
+            ap.error("--values needs exactly one --effects")
+        from slam.sweep import parse_values
+
+        eff = EFFECTS[args.effects[0]]
+        EFFECTS[args.effects[0]] = eff._replace(values=tuple(parse_values(args.values)))
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / "tolerance.json"
     done = {(e["effect"], e["flight"]): e for e in (json.loads(path.read_text()) if path.exists() else [])}
@@ -165,6 +178,9 @@ def main() -> None:
             done[(name, flight)] = sweep_one(name, flight, args.seeds, args.workers, args.out)
             print(f"[{time.perf_counter() - t0:.0f} s] {name} on {flight}: breaks at "
                   f"{done[(name, flight)]['breaks_at']} ({time.perf_counter() - t1:.0f} s)", flush=True)
+            # merged with what other sweeps wrote meanwhile (two may run side by side)
+            now = {(e["effect"], e["flight"]): e for e in (json.loads(path.read_text()) if path.exists() else [])}
+            done = {**now, **{k: v for k, v in done.items() if k not in now or k == (name, flight)}}
             entries = [done[k] for k in sorted(done)]
             atomic_write_text(path, json.dumps(entries, indent=1) + "\n")
             atomic_write_text(args.out / "tolerance.md", table(entries))
