@@ -3,6 +3,7 @@ docs/devices.md#neuron-mismatch).
 
     .venv/bin/python benchmarks/mismatch_drift.py [--spreads 0 0.01 0.02 0.05 0.1 0.2] [--seeds 0 1 2]
         [--seconds 30] [--network xyz|yaw] [--workers 2] [--out benchmarks/results]
+        [--trim-bits B] [--trim-range-v 0.01] [--trim-current-a 46e-6] [--name mismatch_drift]
 
 A pose-cell network of the Rat-SLAM (its default parameters and the loop's alternating
 reset) holds a packet injected at its centre with no velocity, as in a hover, for
@@ -15,8 +16,13 @@ torus from the end of the first second to the end, in cells per minute (x', y', 
 distance; the yaw network's third axis is its heading). A run whose packet dies has no
 drift (NaN) and is counted as silent.
 
-Writes OUT/mismatch_drift.json (per spread and seed: drift, silent, spikes per step) and
-OUT/mismatch_drift.png (drift against spread, each seed and the median).
+With ``--trim-bits B`` (> 0) every comparator is trimmed at calibration (the remedy,
+docs/devices.md#remedy-threshold-trim): a B-bit DAC over ``--trim-range-v`` sets each
+threshold so that the cell's time to threshold at ``--trim-current-a`` is the nominal's.
+
+Writes OUT/NAME.json (per spread and seed: drift, silent, spikes per step, the trim) and
+OUT/NAME.png (drift against spread, each seed and the median); NAME is ``--name``
+(mismatch_drift).
 """
 
 from __future__ import annotations
@@ -41,15 +47,16 @@ FRAME_STEPS = 50
 SETTLE_S = 1.0
 
 
-def mismatch_of(spread: float, seed: int, v_th_v: float):
-    """One relative spread for every parameter of NeuronMismatch (the threshold's in volts)."""
+def mismatch_of(spread: float, seed: int, v_th_v: float, trim: dict | None = None):
+    """One relative spread for every parameter of NeuronMismatch (the threshold's in volts),
+    with the trim's fields ``trim`` (trim_bits, trim_range_v, trim_current_a; none: no trim)."""
     from hwsim import NeuronMismatch
 
     return NeuronMismatch(c_sigma=spread, v_th_sigma_v=spread * v_th_v, m0_sigma=spread, r_on_sigma=spread,
-                          r_off_sigma=spread, seed=seed)
+                          r_off_sigma=spread, seed=seed, **(trim or {}))
 
 
-def hold(spread: float, seed: int, seconds: float, network: str) -> dict:
+def hold(spread: float, seed: int, seconds: float, network: str, trim: dict | None = None) -> dict:
     """One network at rest for ``seconds``: its drift (cells/min), whether it fell silent."""
     from slam.pose_cell_metrics import torus_offset_cells
     from slam.pose_cells import PoseCellNetwork
@@ -57,7 +64,7 @@ def hold(spread: float, seed: int, seconds: float, network: str) -> dict:
 
     cfg = RatSlamConfig()
     params = cfg.pose_cells_xyz if network == "xyz" else cfg.pose_cells_yaw
-    mis = mismatch_of(spread, seed, cfg.neuron.v_th_v)
+    mis = mismatch_of(spread, seed, cfg.neuron.v_th_v, trim)
     net = PoseCellNetwork(params, neuron=cfg.neuron, memristor=cfg.memristor, crossbar=cfg.crossbar,
                           mismatch=None if mis.ideal else mis)
     shape = np.array(params.shape, dtype=np.float64)
@@ -82,7 +89,8 @@ def hold(spread: float, seed: int, seconds: float, network: str) -> dict:
         drift = float(np.linalg.norm(moved) / minutes)
     return {"spread": spread, "seed": seed, "network": network, "seconds": seconds, "silent": silent,
             "drift_cells_per_min": drift, "spikes_per_step": spikes / (n_frames * FRAME_STEPS),
-            "wall_s": time.perf_counter() - t0}
+            "wall_s": time.perf_counter() - t0, "trim_bits": mis.trim_bits, "trim_range_v": mis.trim_range_v,
+            "trim_current_a": mis.trim_current_a}
 
 
 def plot(rows: list[dict], path: Path) -> None:
@@ -102,7 +110,11 @@ def plot(rows: list[dict], path: Path) -> None:
     ax.set_ylabel("packet drift at rest [cells/min]")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
-    save_figure(fig, path, f"drift of the {rows[0]['network']} network's packet at rest, {rows[0]['seconds']:g} s")
+    bits = rows[0].get("trim_bits", 0)
+    trim = (f", threshold trim {bits} bits over {1e3 * rows[0]['trim_range_v']:g} mV at "
+            f"{1e6 * rows[0]['trim_current_a']:g} uA" if bits else "")
+    save_figure(fig, path, f"drift of the {rows[0]['network']} network's packet at rest, {rows[0]['seconds']:g} s"
+                f"{trim}")
 
 
 def main() -> None:
@@ -113,10 +125,17 @@ def main() -> None:
     ap.add_argument("--network", choices=("xyz", "yaw"), default="xyz")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
+    ap.add_argument("--trim-bits", type=int, default=0, help="threshold trim DAC bits (0: no trim)")
+    ap.add_argument("--trim-range-v", type=float, default=None, help="the trim's full range (V)")
+    ap.add_argument("--trim-current-a", type=float, default=None, help="the trim's reference drive I_ref (A)")
+    ap.add_argument("--name", default="mismatch_drift", help="stem of the output files")
     args = ap.parse_args()
     from hwsim.support import atomic_write_text
 
-    jobs = [(s, k, args.seconds, args.network) for s in args.spreads for k in args.seeds]
+    trim = {"trim_bits": args.trim_bits}
+    trim.update({k: v for k, v in (("trim_range_v", args.trim_range_v), ("trim_current_a", args.trim_current_a))
+                 if v is not None})
+    jobs = [(s, k, args.seconds, args.network, trim) for s in args.spreads for k in args.seeds]
     with ProcessPoolExecutor(max_workers=max(args.workers, 1)) as pool:
         rows = list(pool.map(hold, *zip(*jobs)))
     for r in rows:
@@ -125,9 +144,9 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     doc = {"script": "benchmarks/mismatch_drift.py", "command": " ".join(["python", *sys.argv]),
            "date": time.strftime("%Y-%m-%d"), "rows": rows}
-    atomic_write_text(args.out / "mismatch_drift.json", json.dumps(doc, indent=1) + "\n")
-    plot(rows, args.out / "mismatch_drift.png")
-    print(f"wrote {args.out / 'mismatch_drift.json'}, mismatch_drift.png")
+    atomic_write_text(args.out / f"{args.name}.json", json.dumps(doc, indent=1) + "\n")
+    plot(rows, args.out / f"{args.name}.png")
+    print(f"wrote {args.out / (args.name + '.json')}, {args.name}.png")
 
 
 if __name__ == "__main__":
