@@ -127,7 +127,7 @@ class PoseCellParams:
     def __post_init__(self) -> None:
         try:
             shape = tuple(int(n) for n in self.shape)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):   # OverflowError: int(inf)
             raise ParameterError(f"PoseCellParams.shape: expected 3 integers, got {self.shape!r}") from None
         check_field(self, "kernel_radius_cells", _int_min, minimum=0)
         if (len(shape) != 3 or any(n != m for n, m in zip(shape, self.shape))

@@ -155,6 +155,9 @@ def test_an_output_path_that_is_a_folder_or_cannot_be_written(work):
     ("simulate", "[imu]\ngyro_noise_rad_s = [1, 2]\n", ["gyro_noise_rad_s"]),
     ("simulate", "camera = 3\n", ["camera"]),
     ("run", "[pose_cells_xyz]\nshape = 24\n", ["shape"]),
+    ("run", "[pose_cells_xyz]\nshape = [inf, 24, 24]\n", ["shape", "inf"]),
+    ("run", "[pose_cells_yaw]\nshape = [24, nan, 36]\n", ["shape", "nan"]),
+    ("run", "[pose_cells_yaw]\nshape = [24, 24, -inf]\n", ["shape", "-inf"]),
     ("run", "[neuron]\nc_f = [1]\n", ["c_f"]),
     ("run", "[local_view]\ncamera = 7\n", ["camera"]),
 ])
