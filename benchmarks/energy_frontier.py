@@ -311,13 +311,14 @@ def _median(xs: Sequence[float]) -> float:
 
 def _design_grid(wire_ohm: float, w1: float) -> list[tuple[Design, float | None, float]]:
     """(design, flown range scale or None, used fraction) for every grid point: the ideal-wire
-    grid over V_read x t_pulse x s x a, and per flown wire design (s, u) the V_read x a grid,
+    grid over V_read x t_pulse x s x a (t_pulse on its grid and the t that fills the range), and per flown wire design (s, u) the V_read x a grid,
     t_pulse then following from u (t = a W_max dt / (u (G_max - G_min) V_read))."""
     out = []
     for v in V_READ_GRID_V:
-        for t in T_PULSE_GRID_S:
-            for s in RANGE_SCALES:
-                for a in A_GRID:
+        for s in RANGE_SCALES:
+            for a in A_GRID:
+                edge = used_fraction(Design(v_read_v=v, t_pulse_s=1.0, range_scale=s, a=a), w1)  # the t that fills the range
+                for t in T_PULSE_GRID_S + (edge,):
                     d = Design(v_read_v=v, t_pulse_s=t, range_scale=s, a=a)
                     out.append((d, None, used_fraction(d, w1)))
     for s, u in WIRE_DESIGNS:
