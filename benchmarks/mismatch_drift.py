@@ -4,6 +4,7 @@ docs/devices.md#neuron-mismatch).
     .venv/bin/python benchmarks/mismatch_drift.py [--spreads 0 0.01 0.02 0.05 0.1 0.2] [--seeds 0 1 2]
         [--seconds 30] [--network xyz|yaw] [--workers 2] [--out benchmarks/results]
         [--trim-bits B] [--trim-range-v 0.01] [--trim-current-a 46e-6] [--name mismatch_drift]
+        [--compare RESULTS.json] [--plot-only]
 
 A pose-cell network of the Rat-SLAM (its default parameters and the loop's alternating
 reset) holds a packet injected at its centre with no velocity, as in a hover, for
@@ -13,7 +14,9 @@ with s x V_th. A continuous attractor of identical cells holds the packet where 
 cells that differ pull it towards the favoured ones (the known weakness of continuous
 attractors), so the decoded pose walks. The drift is the decoded pose's displacement on the
 torus from the end of the first second to the end, in cells per minute (x', y', z' as a
-distance; the yaw network's third axis is its heading). A run whose packet dies has no
+distance; the yaw network's third axis is its heading), and that displacement itself
+(cells: a packet that moves once to a favoured site and stays there has a drift that falls
+as 1 / seconds, a walking one a drift that does not). A run whose packet dies has no
 drift (NaN) and is counted as silent.
 
 With ``--trim-bits B`` (> 0) every comparator is trimmed at calibration (the remedy,
@@ -81,40 +84,52 @@ def hold(spread: float, seed: int, seconds: float, network: str, trim: dict | No
     poses = np.array(poses)
     settle = int(round(SETTLE_S / (FRAME_STEPS * cfg.neuron.dt_s)))
     silent = bool(np.any(np.isnan(poses[settle:])))
-    drift = math.nan
+    drift = displacement = math.nan
     if not silent:
         steps = np.array([torus_offset_cells(b, a, shape) for a, b in zip(poses[settle:-1], poses[settle + 1:])])
         moved = steps.sum(axis=0)          # the walk unwrapped frame by frame
         minutes = (n_frames - settle) * FRAME_STEPS * cfg.neuron.dt_s / 60.0
-        drift = float(np.linalg.norm(moved) / minutes)
+        displacement = float(np.linalg.norm(moved))
+        drift = displacement / minutes
     return {"spread": spread, "seed": seed, "network": network, "seconds": seconds, "silent": silent,
-            "drift_cells_per_min": drift, "spikes_per_step": spikes / (n_frames * FRAME_STEPS),
+            "drift_cells_per_min": drift, "displacement_cells": displacement,
+            "spikes_per_step": spikes / (n_frames * FRAME_STEPS),
             "wall_s": time.perf_counter() - t0, "trim_bits": mis.trim_bits, "trim_range_v": mis.trim_range_v,
             "trim_current_a": mis.trim_current_a}
 
 
-def plot(rows: list[dict], path: Path) -> None:
-    from slam.plots import pyplot, save_figure
+def _trim_label(row: dict) -> str:
+    bits = row.get("trim_bits", 0)
+    return (f"threshold trim {bits} bits over {1e3 * row['trim_range_v']:g} mV at {1e6 * row['trim_current_a']:g} uA"
+            if bits else "no trim")
 
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(6, 4))
+
+def _medians(ax, rows: list[dict], color: str, label: str, style: str = "-o") -> None:
     spreads = sorted({r["spread"] for r in rows})
     med = []
     for s in spreads:
         d = [r["drift_cells_per_min"] for r in rows if r["spread"] == s]
-        ax.plot([s] * len(d), d, ".", color="tab:blue", alpha=0.6)
+        ax.plot([s] * len(d), d, ".", color=color, alpha=0.6)
         fin = [x for x in d if math.isfinite(x)]
         med.append(float(np.median(fin)) if fin else math.nan)
-    ax.plot(spreads, med, "-o", color="tab:blue", label="median over seeds")
+    ax.plot(spreads, med, style, color=color, label=label)
+
+
+def plot(rows: list[dict], path: Path, compare: list[dict] | None = None) -> None:
+    """Drift against spread (each seed and the median), with ``compare``'s rows (e.g. the
+    untrimmed run) for reference."""
+    from slam.plots import pyplot, save_figure
+
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    if compare:
+        _medians(ax, compare, "tab:gray", f"median, {_trim_label(compare[0])}", "--o")
+    _medians(ax, rows, "tab:blue", f"median over seeds, {_trim_label(rows[0])}")
     ax.set_xlabel("neuron mismatch s (sigma of C, M0, R_ON, R_OFF; V_th: s x V_th)")
     ax.set_ylabel("packet drift at rest [cells/min]")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
-    bits = rows[0].get("trim_bits", 0)
-    trim = (f", threshold trim {bits} bits over {1e3 * rows[0]['trim_range_v']:g} mV at "
-            f"{1e6 * rows[0]['trim_current_a']:g} uA" if bits else "")
-    save_figure(fig, path, f"drift of the {rows[0]['network']} network's packet at rest, {rows[0]['seconds']:g} s"
-                f"{trim}")
+    save_figure(fig, path, f"drift of the {rows[0]['network']} network's packet at rest, {rows[0]['seconds']:g} s")
 
 
 def main() -> None:
@@ -129,8 +144,15 @@ def main() -> None:
     ap.add_argument("--trim-range-v", type=float, default=None, help="the trim's full range (V)")
     ap.add_argument("--trim-current-a", type=float, default=None, help="the trim's reference drive I_ref (A)")
     ap.add_argument("--name", default="mismatch_drift", help="stem of the output files")
+    ap.add_argument("--compare", type=Path, default=None, help="a results JSON drawn for reference (grey)")
+    ap.add_argument("--plot-only", action="store_true", help="redraw OUT/NAME.png from OUT/NAME.json")
     args = ap.parse_args()
     from hwsim.support import atomic_write_text
+
+    compare = json.loads(args.compare.read_text())["rows"] if args.compare else None
+    if args.plot_only:
+        plot(json.loads((args.out / f"{args.name}.json").read_text())["rows"], args.out / f"{args.name}.png", compare)
+        return
 
     trim = {"trim_bits": args.trim_bits}
     trim.update({k: v for k, v in (("trim_range_v", args.trim_range_v), ("trim_current_a", args.trim_current_a))
@@ -139,13 +161,14 @@ def main() -> None:
     with ProcessPoolExecutor(max_workers=max(args.workers, 1)) as pool:
         rows = list(pool.map(hold, *zip(*jobs)))
     for r in rows:
-        print(f"spread {r['spread']:g} seed {r['seed']}: drift {r['drift_cells_per_min']:.3f} cells/min, "
+        print(f"spread {r['spread']:g} seed {r['seed']}: drift {r['drift_cells_per_min']:.3f} cells/min "
+              f"(moved {r['displacement_cells']:.4f} cells), "
               f"{r['spikes_per_step']:.1f} spikes/step{' SILENT' if r['silent'] else ''} ({r['wall_s']:.0f} s)")
     args.out.mkdir(parents=True, exist_ok=True)
     doc = {"script": "benchmarks/mismatch_drift.py", "command": " ".join(["python", *sys.argv]),
            "date": time.strftime("%Y-%m-%d"), "rows": rows}
     atomic_write_text(args.out / f"{args.name}.json", json.dumps(doc, indent=1) + "\n")
-    plot(rows, args.out / f"{args.name}.png")
+    plot(rows, args.out / f"{args.name}.png", compare)
     print(f"wrote {args.out / (args.name + '.json')}, {args.name}.png")
 
 
