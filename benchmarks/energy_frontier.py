@@ -560,6 +560,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     plot(out / "energy_frontier.png", result, refs)
     walls = [r["metrics"].get("wall_time_s") for r in records if r["metrics"].get("wall_time_s")]
     doc = {"command": "python benchmarks/energy_frontier.py " + " ".join(sys.argv[1:] if argv is None else argv),
+           "note": "the runs are in energy_frontier/runs.jsonl; the command without --price-only flies what is missing",
            "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
            "flight": FLIGHT, "flight_fraction": args.fraction, "seeds": args.seeds, "wire_ohm_per_cell": args.wire_ohm,
            "w_max_a": w1, "accuracy_factor": ACCURACY_FACTOR, "runs": len(records),
@@ -570,9 +571,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                                "wall_time_s": r["metrics"].get("wall_time_s")} for r in records],
            "references_nominal_run_j": refs,
            "comparison": comparison(result, refs), **result}
-    (out / "energy_frontier.json").write_text(json.dumps(_json_safe(doc), indent=1) + "\n", encoding="utf-8")
+    (out / "energy_frontier.json").write_text(_dumps(_json_safe(doc)), encoding="utf-8")
     print(summary(doc), file=sys.stderr)
     return 0
+
+
+def _dumps(doc: Mapping[str, Any]) -> str:
+    """JSON, indented, with one design per line (the grid is long)."""
+    head = json.dumps({k: v for k, v in doc.items() if k != "designs"}, indent=1)
+    rows = ",\n  ".join(json.dumps(r, separators=(",", ":")) for r in doc["designs"])
+    return head[:-2] + ',\n "designs": [\n  ' + rows + "\n ]\n}\n"
 
 
 def summary(doc: Mapping[str, Any]) -> str:
