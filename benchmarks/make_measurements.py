@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import statistics
 import sys
 from pathlib import Path
 from typing import Any, Callable
@@ -339,6 +340,46 @@ def sec_drift(d: dict) -> list[str]:
     return out
 
 
+def sec_mismatch_drift(d: dict) -> list[str]:
+    """The packet's drift at rest per neuron-mismatch spread (benchmarks/mismatch_drift.py)."""
+    rows = d["rows"]
+    r0 = rows[0]
+    trim = r0.get("trim_bits", 0)
+    out = [f"The {r0['network']} network at rest for {short(r0['seconds'])} s, one spread s for C, M0, R_ON and "
+           "R_OFF and s x V_th for the threshold" + (f", thresholds trimmed with {trim} bits" if trim else "")
+           + " (docs/devices.md#neuron-mismatch); drift in cells per minute, each seed:", ""]
+    body = []
+    for s in sorted({r["spread"] for r in rows}):
+        these = [r for r in rows if r["spread"] == s]
+        fin = [r["drift_cells_per_min"] for r in these if r["drift_cells_per_min"] is not None
+               and math.isfinite(r["drift_cells_per_min"])]
+        body.append([s, ", ".join(num(r["drift_cells_per_min"], 2) for r in these),
+                     num(statistics.median(fin), 2) if fin else "", sum(bool(r["silent"]) for r in these)])
+    out += table(["spread s", "drift per seed [cells/min]", "median", "silent"], body)
+    png = "mismatch_drift_trim.png" if trim else "mismatch_drift.png"
+    out += ["", f"![drift against spread](../benchmarks/results/{png})"]
+    return out
+
+
+def sec_frontier(d: dict) -> list[str]:
+    """The energy-accuracy frontier's cheapest designs against the digital profiles (benchmarks/energy_frontier.py)."""
+    out = [f"Flight `{d['flight']}` (first {short(d['flight_fraction'] * 100)} %), {d['seeds']} seeds, wires "
+           f"{short(d['wire_ohm_per_cell'])} ohm per cell; nominal median RMSE {num(d['nominal_rmse_m'], 3)} m; a "
+           f"design keeps the accuracy within {short(d['accuracy_factor'])} x (docs/devices.md#energy-and-accuracy). "
+           f"{len(d['designs'])} designs priced, {sum(d['infeasible_by_reason'].values())} refused as infeasible.", ""]
+    rows = []
+    for key, what in (("cheapest_ideal_wires", "ideal wires"), ("cheapest_with_wires", "with the wires")):
+        des = d["designs"][d[key]]
+        cmp_ = d["comparison"][key]
+        rows.append([what, des["v_read_v"], des["t_pulse_s"], des["range_scale"], des["a"], num(des["rmse_m"], 3),
+                     des["energy_j"]["total_j"], cmp_["digital-loihi"]["digital_total_j"],
+                     cmp_["digital-loihi-sanafe"]["digital_total_j"]])
+    out += table(["cheapest design", "V_read [V]", "t_pulse [s]", "synapse range x", "neuron family a",
+                  "median RMSE [m]", "energy per flight [J]", "digital-loihi [J]", "digital-loihi-sanafe [J]"], rows)
+    out += ["", "![RMSE against energy per flight](../benchmarks/results/energy_frontier.png)"]
+    return out
+
+
 # (file, title, command that writes it, section)
 SECTIONS: tuple[tuple[str, str, str, Callable[[Any], list[str]]], ...] = (
     ("neuron.json", "The neuron step", f"{PY} benchmarks/bench_neuron.py", sec_neuron),
@@ -354,6 +395,12 @@ SECTIONS: tuple[tuple[str, str, str, Callable[[Any], list[str]]], ...] = (
     ("rtl.json", "The RTL: simulation and synthesis", f"{PY} benchmarks/bench_rtl.py", sec_rtl),
     ("stats.json", "Repeated runs through Dask", f"{PY} benchmarks/bench_stats.py --kernel fused", sec_stats),
     ("drift_flight.json", "The memristors over a long flight", f"{PY} benchmarks/drift_flight.py", sec_drift),
+    ("mismatch_drift.json", "Neuron mismatch: the packet's drift at rest", f"{PY} benchmarks/mismatch_drift.py",
+     sec_mismatch_drift),
+    ("mismatch_drift_trim.json", "Neuron mismatch with the threshold trim",
+     f"{PY} benchmarks/mismatch_drift.py --spreads 0 0.02 0.05 0.1 --trim-bits 6 --name mismatch_drift_trim",
+     sec_mismatch_drift),
+    ("energy_frontier.json", "Energy against accuracy", f"{PY} benchmarks/energy_frontier.py", sec_frontier),
 )
 
 INTRO = """# Measurements
