@@ -464,7 +464,8 @@ def section_ablation(path: Path = ABLATION_MD) -> list[str]:
     out = [ABLATION_TITLE, "",
            "Per evaluation flight (`make ablation`, `benchmarks/ablate_slam.py`): the odometry alone; with the "
            "digital view heading corrections and gyroscope-bias filter but no loop closure; with the pose cells' "
-           "closures but no view heading; everything. Seeds 0-2 (laps and laps_hover: seed 0).", ""]
+           "closures but no view heading; everything. The seeds of each flight are its column; an evaluation flight "
+           "missing from the table was not flown.", ""]
     if not path.exists():
         return out + [f"Not made yet: `{_shown_path(path)}` is missing.", ""]
     return out + path.read_text(encoding="utf-8").splitlines() + [""]
