@@ -471,8 +471,9 @@ def section_ablation(path: Path = ABLATION_MD) -> list[str]:
     return out + path.read_text(encoding="utf-8").splitlines() + [""]
 
 
-def section_tolerance(folder: Path = TOLERANCE_DIR) -> list[str]:
-    """The tolerance table of benchmarks/tolerance_sweeps.py (``make tolerance``) and its plots."""
+def section_tolerance(figs: Path, folder: Path = TOLERANCE_DIR) -> list[str]:
+    """The tolerance table of benchmarks/tolerance_sweeps.py (``make tolerance``) and its plots,
+    copied into the report's figure folder ``figs``."""
     out = [TOLERANCE_TITLE, "",
            "Each non-ideality swept from the ideal device to the end of its physical range on flights whose "
            "accuracy rests on loop closures (`make tolerance`, `benchmarks/tolerance_sweeps.py`; the flights and "
@@ -482,8 +483,8 @@ def section_tolerance(folder: Path = TOLERANCE_DIR) -> list[str]:
         return out + [f"Not made yet: `{_shown_path(table)}` is missing.", ""]
     out += table.read_text(encoding="utf-8").splitlines() + [""]
     for png in sorted(folder.glob("*/sweep_*.png")):
-        rel = png.relative_to(folder.parent).as_posix()
-        out += [f"![{png.parent.name}: {png.stem.removeprefix('sweep_')}]({rel})", ""]
+        name = f"tolerance-{png.parent.name}-{png.name.removeprefix('sweep_')}"
+        out += [f"![{png.parent.name}: {png.stem.removeprefix('sweep_')}]({_copy(png, figs, name)})", ""]
     return out
 
 
@@ -603,7 +604,7 @@ def build(args: argparse.Namespace) -> Path:
     with atomic_dir(args.out / "report", overwrite=True, kind="report") as figs:
         body = (section_device(dev, figs) + section_flights(flights, compare, figs, short)
                 + section_stats(stats, figs) + section_energy(energy, figs) + section_sanafe(sanafe, energy["T1"])
-                + section_ablation() + section_tolerance() + section_sweeps(sweep, figs)
+                + section_ablation() + section_tolerance(figs) + section_sweeps(sweep, figs)
                 + section_speed(flights, energy))
         log = ["## The commands", "", "| command | wall time | made |", "|---|---:|---|"]
         log += [f"| `{c}` | {'' if math.isnan(w) else f'{w:.0f} s'} | {what} |" for c, w, what in r.log]
@@ -633,8 +634,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not path.exists():
             print(f"make_report: {path}: no report to update (make report first)", file=sys.stderr)
             return 1
+        figs = args.out / "report"
+        figs.mkdir(exist_ok=True)
         atomic_write_text(path, update_sections(path.read_text(encoding="utf-8"),
-                                                [section_ablation(), section_tolerance()]))
+                                                [section_ablation(), section_tolerance(figs)]))
         print(f"wrote {path}")
         return 0
     if args.runs < 2:

@@ -122,7 +122,7 @@ def test_the_committed_sections_are_updated_in_place(tmp_path):
     (tmp_path / "ablation.md").write_text("| flight | x |\n|---|---|\n| T1 | 1 |\n")
     text = "# r\n\n## Energy\n\ne\n\n## Robustness sweeps (T4)\n\ns\n\n## Speed\n\nv\n"
     sec = report.section_ablation(tmp_path / "ablation.md")
-    once = report.update_sections(text, [sec, report.section_tolerance(tmp_path / "none")])
+    once = report.update_sections(text, [sec, report.section_tolerance(tmp_path, tmp_path / "none")])
     heads = [ln for ln in once.splitlines() if ln.startswith("## ")]
     assert heads == ["## Energy", report.ABLATION_TITLE, report.TOLERANCE_TITLE, "## Robustness sweeps (T4)",
                      "## Speed"]
