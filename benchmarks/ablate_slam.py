@@ -80,6 +80,11 @@ def rung_rows(flight: str, seeds: list[int], evaluation: list[dict], flown: dict
     return out
 
 
+def mean_of(runs: list[dict], key: str, rung: str) -> float:
+    """The mean of ``key`` over the runs; NaN for none, or for the odometry rung (no map)."""
+    return float(np.mean([r[key] for r in runs])) if runs and rung != "odometry" else math.nan
+
+
 def summary(flight: str, rungs: dict[str, list]) -> list[dict]:
     """Rows of ablation.json for one flight: per rung the seeds, RMSE mean / worst, closures
     and false closures (means), closure precision (mean of the runs that closed a loop)."""
@@ -92,10 +97,8 @@ def summary(flight: str, rungs: dict[str, list]) -> list[dict]:
             "flight": flight, "rung": rung, "seeds": len(runs),
             "rmse_mean_m": float(rmse.mean()) if runs else math.nan,
             "rmse_worst_m": float(rmse.max()) if runs else math.nan,
-            "loop_closures": float(np.mean([r["loop_closures"] for r in runs])) if rung not in ("odometry",)
-            and runs else math.nan,
-            "false_closures": float(np.mean([r["false_closures"] for r in runs])) if rung not in ("odometry",)
-            and runs else math.nan,
+            "loop_closures": mean_of(runs, "loop_closures", rung),
+            "false_closures": mean_of(runs, "false_closures", rung),
             "closure_precision": float(np.mean(prec)) if prec else math.nan,
         })
     return rows

@@ -78,15 +78,21 @@ def laps_hover(p: FlightPlan) -> FlightPlan:
 FLIGHTS = {"crossing": crossing, "laps": laps, "hover": hover, "lawnmower": lawnmower, "laps_hover": laps_hover}
 
 
-def main() -> None:
-    OUT.mkdir(parents=True, exist_ok=True)
+def write_flights(flights: dict, out: Path) -> None:
+    """Each planned flight of ``flights`` (name -> plan builder), between two hovers, as
+    ``out/<name>.tum`` at RATE_HZ."""
+    out.mkdir(parents=True, exist_ok=True)
     flight = FlightParams()
-    for name, build in FLIGHTS.items():
+    for name, build in flights.items():
         plan = FlightPlan(flight).hover(flight.hover_s)
         traj = build(plan).hover(flight.hover_s).build(name)
         st = traj.resample(RATE_HZ)
-        path = write_tum(OUT / f"{name}.tum", st.t_s, st.position_xyz_m, st.yaw_rad)
-        print(f"{path.relative_to(OUT.parent.parent)}: {traj.duration_s:.0f} s, {st.t_s.size} poses")
+        path = write_tum(out / f"{name}.tum", st.t_s, st.position_xyz_m, st.yaw_rad)
+        print(f"{path.relative_to(out.parent.parent)}: {traj.duration_s:.0f} s, {st.t_s.size} poses")
+
+
+def main() -> None:
+    write_flights(FLIGHTS, OUT)
 
 
 if __name__ == "__main__":

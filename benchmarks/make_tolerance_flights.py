@@ -16,9 +16,9 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from make_flights import RATE_HZ  # noqa: E402
+from make_flights import write_flights  # noqa: E402
 
-from slam.trajectories import FlightParams, FlightPlan, write_tum  # noqa: E402
+from slam.trajectories import FlightPlan  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "tolerance_flights"
 
@@ -46,15 +46,7 @@ FLIGHTS = {"eight": eight, "box_laps": box_laps}
 
 
 def main() -> None:
-    OUT.mkdir(parents=True, exist_ok=True)
-    flight = FlightParams()
-    for name, build in FLIGHTS.items():
-        plan = FlightPlan(flight).hover(flight.hover_s)
-        traj = build(plan).hover(flight.hover_s).build(name)
-        st = traj.resample(RATE_HZ)
-        path = write_tum(OUT / f"{name}.tum", st.t_s, st.position_xyz_m, st.yaw_rad)
-        print(f"{path.relative_to(OUT.parent.parent)}: {traj.duration_s:.0f} s, {st.t_s.size} poses")
-
+    write_flights(FLIGHTS, OUT)
 
 if __name__ == "__main__":
     main()

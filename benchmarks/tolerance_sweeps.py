@@ -69,32 +69,20 @@ EFFECTS = {
 }
 
 
-def first_break(rows: list[dict], nominal: Any) -> dict | None:
-    """The first broken row walking from the nominal value along the grid's order (the
-    grid runs from the ideal device outwards), or None."""
-    seen_nominal = False
-    for row in rows:
-        if row["value"] == nominal:
-            seen_nominal = True
-            continue
-        if seen_nominal and row["broken"]:
-            return row
-    return None
-
-
 def mechanism(row: dict, nominal: dict) -> str:
     """What broke, in words, from a broken row's medians against the nominal's: the network
-    fell silent, false closures, lost closures, a packet that slipped (tracking error p95
-    over twice the nominal's) or split (more split frames)."""
+    fell silent, false closures or lost closures (the criteria ``broken_by`` names,
+    slam.sweep.broken_by), a packet that slipped (tracking error p95 over twice the
+    nominal's) or split (more split frames)."""
     out = []
+    reasons = (row.get("broken_by") or "").split(",")
     if row.get("silent", 0):
         out.append(f"{row['silent']} of {row['n']} runs fell silent")
-    p = row.get("closure_precision_median")
-    if isinstance(p, float) and p < 0.8:
-        out.append(f"false closures (precision {p:.2f})")
-    r, r0 = row.get("closure_recall_median"), nominal.get("closure_recall_median")
-    if isinstance(r, float) and isinstance(r0, float) and r0 > 0 and not r >= 0.5 * r0:
-        out.append(f"closures lost (recall {r:.2f} vs {r0:.2f})")
+    if "precision" in reasons:
+        out.append(f"false closures (precision {row['closure_precision_median']:.2f})")
+    if "recall" in reasons:
+        out.append(f"closures lost (recall {row['closure_recall_median']:.2f} vs "
+                   f"{nominal['closure_recall_median']:.2f})")
     e, e0 = row.get("packet_error_p95_cells_median"), nominal.get("packet_error_p95_cells_median")
     if isinstance(e, float) and isinstance(e0, float) and e > 2 * e0:
         out.append(f"packet slipped (p95 {e:.1f} vs {e0:.1f} cells)")
@@ -125,7 +113,9 @@ def sweep_one(name: str, flight: str, seeds: int, workers: int, out: Path) -> di
             "split_frames_median", "silent_steps_median", "broken", "broken_by"]
     rows = [{k: clean(r[k]) for k in keep if k in r} for r in res.table.to_dict("records")]
     nominal = next(r for r in rows if r["value"] == res.nominal_value)
-    hit = first_break(rows, res.nominal_value)
+    # the grids run from the ideal device outwards: the break above the nominal (slam sweep's)
+    above = [b for b in res.breaks if b != res.nominal_value]
+    hit = next((r for r in rows if above and r["value"] == above[-1]), None)
     return {"effect": name, "axis": eff.axis, "flight": flight, "seeds": seeds, "typical": eff.typical,
             "unit": eff.unit, "nominal_value": res.nominal_value, "rows": rows,
             "breaks_at": None if hit is None else hit["value"],

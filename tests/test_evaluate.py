@@ -114,3 +114,16 @@ def test_ablation_table_takes_the_evaluation_and_the_flown_rungs(ablate):
     text = ablate.table(rows)
     line = next(s for s in text.splitlines() if s.startswith("| F |"))
     assert "| 4.50 / 5.00 |" in line and "| 3.00 / 4.00 |" in line and "| -1.50 |" in line
+
+
+def test_tolerance_mechanism_names_what_broke():
+    """benchmarks/tolerance_sweeps.py: the mechanism of a break follows its criteria
+    (slam.sweep.broken_by) and the pose-cell medians; a row broken by RMSE alone says so."""
+    tol = load_benchmark("tolerance_sweeps")
+    nominal = {"closure_recall_median": 0.9, "packet_error_p95_cells_median": 1.0, "split_frames_median": 0.0}
+    row = {"n": 3, "silent": 0, "broken_by": "recall", "closure_recall_median": 0.3,
+           "closure_precision_median": 1.0, "packet_error_p95_cells_median": 5.0, "split_frames_median": 0.0}
+    text = tol.mechanism(row, nominal)
+    assert "closures lost (recall 0.30 vs 0.90)" in text and "packet slipped" in text and "false" not in text
+    assert tol.mechanism(dict(row, broken_by="rmse", packet_error_p95_cells_median=1.5), nominal) == "RMSE only"
+    assert tol.mechanism(dict(row, broken_by="rmse", silent=3), nominal).startswith("3 of 3 runs fell silent")
